@@ -1,0 +1,1 @@
+"""casescan_bringup: see the package README section in the repository README."""

@@ -1,0 +1,1 @@
+"""ROS-free core of casescan_bringup (no rclpy, no message imports)."""

@@ -1,0 +1,1 @@
+"""casescan_io: see the package README section in the repository README."""

@@ -1,0 +1,1 @@
+"""ROS-free core of casescan_io (no rclpy, no message imports)."""

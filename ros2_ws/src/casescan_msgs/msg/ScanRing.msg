@@ -1,0 +1,37 @@
+# One ring of an annular scan path: a polygon of tangent linear moves around the casing at
+# one height, joined by posture adjustments (paper section 3.2).
+
+uint8 SURFACE_OUTER=0
+uint8 SURFACE_INNER=1
+
+# Ring number in scan order, 0-based.
+uint32 index
+
+# Which wall this ring scans (SURFACE_OUTER or SURFACE_INNER).
+uint8 surface
+
+# Height of the ring's scan line on the casing wall (H_i, or H_iv with overlap compensation),
+# workpiece frame z, m.
+float64 height
+
+# Casing wall radius at that height (R_i or R_iv), m.
+float64 radius
+
+# Radius of the offset circle the polygon is circumscribed about: radius +/- standoff, m.
+float64 path_radius
+
+# Deflection angle gamma between consecutive posture adjustments, rad.
+float64 deflection_angle
+
+# Number of posture adjustments (linear moves) of this ring, n.
+uint32 postures
+
+# Length of the linear scan moves of this ring, m.
+float64 scan_length
+
+# Length of the rise from the previous ring to this one (0 for the first ring), m.
+float64 rise_length
+
+# Poses of this ring: plan.poses[first_pose : first_pose + pose_count].
+uint32 first_pose
+uint32 pose_count

@@ -1,0 +1,1 @@
+"""casescan_planner: see the package README section in the repository README."""

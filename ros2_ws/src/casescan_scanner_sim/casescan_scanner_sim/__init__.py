@@ -1,0 +1,1 @@
+"""casescan_scanner_sim: see the package README section in the repository README."""

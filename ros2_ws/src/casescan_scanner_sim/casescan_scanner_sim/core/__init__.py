@@ -1,0 +1,1 @@
+"""ROS-free core of casescan_scanner_sim (no rclpy, no message imports)."""

@@ -1,0 +1,24 @@
+"""Build script of the casescan_scanner_sim ament_python package."""
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = 'casescan_scanner_sim'
+
+setup(
+    name=PACKAGE,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
+        ('share/' + PACKAGE, ['package.xml']),
+    ] + [('share/' + PACKAGE + '/' + d, glob(d + '/*')) for d in ('config', 'launch', 'urdf')
+         if glob(d + '/*')],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='casescan maintainers',
+    maintainer_email='maintainers@casescan.dev',
+    description="Simulator of the casescan cell: IRB 6700 robot with closed-form IK, casing, positioner, optical tracker and an Embree laser scanner, and the scanner_sim node.",
+    license='Apache-2.0',
+    entry_points={'console_scripts': ['scanner_sim_node = casescan_scanner_sim.scanner_sim_node:main']},
+)

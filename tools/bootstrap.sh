@@ -1,0 +1,120 @@
+#!/usr/bin/env bash
+# casescan bootstrap: make the project's Python environment and build the ROS 2 workspace.
+#
+# Idempotent: a second run with nothing changed only checks stamps and returns in seconds.
+# With a system ROS 2 Jazzy (/opt/ros/jazzy) the wheels are not installed: the venv is made
+# with --system-site-packages on top of it and only the non-ROS dependencies are added.
+#
+# Environment:
+#   CASESCAN_VENV   where the venv lives (default: <repo>/.venv)
+#   CASESCAN_PYTHON interpreter to make it with (default: python3.11)
+#   CASESCAN_USE_SYSTEM_ROS=0 ignore /opt/ros/jazzy even when present
+set -euo pipefail
+
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+VENV="${CASESCAN_VENV:-$ROOT/.venv}"
+PY="${CASESCAN_PYTHON:-python3.11}"
+LOCK="$ROOT/requirements/lock.txt"
+SYSROS=/opt/ros/jazzy
+
+say() { printf '[bootstrap] %s\n' "$*" >&2; }
+die() { printf '[bootstrap] error: %s\n' "$1" >&2; [ $# -gt 1 ] && printf '[bootstrap] fix:   %s\n' "$2" >&2; exit 1; }
+
+use_system_ros() { [ "${CASESCAN_USE_SYSTEM_ROS:-1}" != 0 ] && [ -f "$SYSROS/setup.bash" ]; }
+
+check_tools() {
+  command -v "$PY" >/dev/null 2>&1 \
+    || die "$PY not found (ROS 2 Jazzy wheels are built for CPython 3.11)" \
+           "apt-get install python3.11 python3.11-venv python3.11-dev  (or pyenv install 3.11)"
+  "$PY" -c 'import sys; assert sys.version_info[:2] == (3, 11)' 2>/dev/null \
+    || die "$PY is not Python 3.11" "set CASESCAN_PYTHON to a Python 3.11 interpreter"
+  "$PY" -c 'import venv, ensurepip' 2>/dev/null \
+    || die "$PY has no venv/ensurepip module" "apt-get install python3.11-venv"
+  command -v cmake >/dev/null 2>&1 || die "cmake not found (needed to build casescan_msgs)" \
+    "apt-get install cmake"
+  command -v cc >/dev/null 2>&1 || command -v gcc >/dev/null 2>&1 \
+    || die "no C compiler found (needed to build casescan_msgs)" "apt-get install build-essential"
+  command -v c++ >/dev/null 2>&1 || command -v g++ >/dev/null 2>&1 \
+    || die "no C++ compiler found (needed to build casescan_msgs)" "apt-get install g++"
+  local inc
+  inc="$("$PY" -c 'import sysconfig; print(sysconfig.get_paths()["include"])')"
+  [ -f "$inc/Python.h" ] || die "Python headers missing ($inc/Python.h)" \
+    "apt-get install python3.11-dev"
+}
+
+lock_hash() { { cat "$LOCK"; echo "sysros=$(use_system_ros && echo 1 || echo 0)"; } | sha256sum | cut -c1-16; }
+
+venv_ok() {
+  # A venv counts only when complete: interpreter runs, stamp matches the lock, key imports work.
+  [ -x "$VENV/bin/python" ] || return 1
+  [ -f "$VENV/.casescan-stamp" ] || return 1
+  [ "$(cat "$VENV/.casescan-stamp")" = "$(lock_hash)" ] || return 1
+  "$VENV/bin/python" -c 'import rclpy, numpy, trimesh, pybullet, embreex, rosbags' \
+    >/dev/null 2>&1 || return 1
+}
+
+fix_wheel_cmake_paths() {
+  # The wheels' cmake exports name the build machine's interpreter paths; point them here.
+  local site inc n=0
+  site="$("$VENV/bin/python" -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')"
+  inc="$("$VENV/bin/python" -c 'import sysconfig; print(sysconfig.get_paths()["include"])')"
+  while IFS= read -r -d '' f; do
+    sed -i -e "s#/opt/python/cp311-cp311/lib/python3.11/site-packages#$site#g" \
+           -e "s#/opt/python/cp311-cp311/include/python3.11#$inc#g" "$f"
+    n=$((n + 1))
+  done < <(grep -rlZ --include='*.cmake' '/opt/python/cp311-cp311' "$VENV/share" 2>/dev/null || true)
+  say "rewrote build-machine paths in $n cmake files"
+}
+
+pip_install() {
+  # pip's output goes to a log; only its errors are shown.
+  "$VENV/bin/pip" install --disable-pip-version-check --no-input "$@" \
+    > "$VENV/pip-install.log" 2>&1 \
+    || { grep -E '^(ERROR|error)' "$VENV/pip-install.log" >&2 || tail -n 20 "$VENV/pip-install.log" >&2
+         rm -f "$VENV/.casescan-stamp"
+         die "pip install failed (log: $VENV/pip-install.log)" \
+             "check the network to PyPI, then run make build again"; }
+}
+
+make_venv() {
+  say "creating the virtual environment in $VENV"
+  rm -rf "$VENV"
+  if use_system_ros; then
+    say "system ROS 2 Jazzy found in $SYSROS: using it instead of the PyPI wheels"
+    "$PY" -m venv --system-site-packages "$VENV"
+    # Only the non-ROS part of the lock: the ROS packages come from /opt/ros/jazzy.
+    grep -viE '^(ros[-_]|rclpy|rcutils|rmw|rosidl|rcl_|rpyutils|.*_msgs==|.*_interfaces==|builtin_interfaces|ament|colcon|catkin|std_srvs)' \
+      "$LOCK" > "$VENV/requirements-nonros.txt"
+    pip_install -r "$VENV/requirements-nonros.txt"
+  else
+    "$PY" -m venv "$VENV"
+    pip_install -r "$LOCK"
+    fix_wheel_cmake_paths
+  fi
+  "$VENV/bin/python" -c 'import rclpy, numpy, trimesh, pybullet, embreex, rosbags' \
+    || die "the new venv cannot import its dependencies" "rm -rf $VENV and run make build again"
+  lock_hash > "$VENV/.casescan-stamp"
+}
+
+main() {
+  check_tools
+  if venv_ok; then
+    say "venv up to date ($VENV)"
+  else
+    [ -e "$VENV" ] && say "venv in $VENV is missing, incomplete or outdated: rebuilding it"
+    make_venv
+  fi
+  # shellcheck source=/dev/null
+  source "$ROOT/tools/env.sh"
+  cd "$ROOT/ros2_ws"
+  say "colcon build"
+  colcon --log-base log build --symlink-install --event-handlers console_direct- \
+    --cmake-args -DBUILD_TESTING=OFF -DPython3_EXECUTABLE="$VENV/bin/python" \
+    > "$ROOT/ros2_ws/log/last_build_output.txt" 2>&1 \
+    || { tail -n 40 "$ROOT/ros2_ws/log/last_build_output.txt" >&2; die "colcon build failed" \
+         "see ros2_ws/log/last_build_output.txt"; }
+  say "workspace built: source setup.sh to use it"
+}
+
+mkdir -p "$ROOT/ros2_ws/log"
+main "$@"
