@@ -44,13 +44,21 @@ check_tools() {
 
 lock_hash() { { cat "$LOCK"; echo "sysros=$(use_system_ros && echo 1 || echo 0)"; } | sha256sum | cut -c1-16; }
 
+VENV_PROBLEM=""
 venv_ok() {
   # A venv counts only when complete: interpreter runs, stamp matches the lock, key imports work.
-  [ -x "$VENV/bin/python" ] || return 1
-  [ -f "$VENV/.casescan-stamp" ] || return 1
-  [ "$(cat "$VENV/.casescan-stamp")" = "$(lock_hash)" ] || return 1
-  "$VENV/bin/python" -c 'import rclpy, numpy, trimesh, pybullet, embreex, rosbags' \
-    >/dev/null 2>&1 || return 1
+  # Otherwise VENV_PROBLEM says why, and the venv is rebuilt from scratch (never half-used).
+  if [ ! -e "$VENV" ]; then VENV_PROBLEM="missing"; return 1; fi
+  if [ ! -x "$VENV/bin/python" ] || ! "$VENV/bin/python" -c '' >/dev/null 2>&1; then
+    VENV_PROBLEM="broken (no working interpreter)"; return 1; fi
+  if [ ! -f "$VENV/.casescan-stamp" ]; then
+    VENV_PROBLEM="incomplete (an earlier install did not finish)"; return 1; fi
+  if [ "$(cat "$VENV/.casescan-stamp")" != "$(lock_hash)" ]; then
+    VENV_PROBLEM="outdated (requirements/lock.txt changed)"; return 1; fi
+  if ! "$VENV/bin/python" -c 'import rclpy, numpy, trimesh, pybullet, embreex, rosbags' \
+      >/dev/null 2>&1; then
+    VENV_PROBLEM="broken (dependencies do not import)"; return 1; fi
+  VENV_PROBLEM=""
 }
 
 fix_wheel_cmake_paths() {
@@ -98,12 +106,18 @@ make_venv() {
 
 main() {
   check_tools
+  if [ "${1:-}" = "--check" ]; then
+    # Report only: exit 0 when the venv is usable, 3 when it would be rebuilt.
+    if venv_ok; then say "venv ok ($VENV)"; exit 0; fi
+    say "venv $VENV is $VENV_PROBLEM: make build rebuilds it"; exit 3
+  fi
   if venv_ok; then
     say "venv up to date ($VENV)"
   else
-    [ -e "$VENV" ] && say "venv in $VENV is missing, incomplete or outdated: rebuilding it"
+    say "venv $VENV is $VENV_PROBLEM: building it"
     make_venv
   fi
+  [ "${1:-}" = "--venv-only" ] && return 0
   # shellcheck source=/dev/null
   source "$ROOT/tools/env.sh"
   cd "$ROOT/ros2_ws"
