@@ -23,7 +23,7 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <exec_depend>python3-rosbags</exec_depend>
+  <!-- rosbags has no rosdep key: pip install -r requirements/lock.txt -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>ament_flake8</test_depend>

@@ -14,7 +14,7 @@
   <exec_depend>casescan_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
-  <exec_depend>python3-trimesh</exec_depend>
+  <exec_depend>python3-trimesh-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>ament_flake8</test_depend>

@@ -17,9 +17,9 @@
   <exec_depend>casescan_planner</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
-  <exec_depend>python3-trimesh</exec_depend>
-  <exec_depend>python3-pybullet</exec_depend>
-  <exec_depend>python3-embreex</exec_depend>
+  <exec_depend>python3-trimesh-pip</exec_depend>
+  <exec_depend>python3-pybullet-pip</exec_depend>
+  <!-- embreex (Embree ray casting) has no rosdep key: pip install -r requirements/lock.txt -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>ament_flake8</test_depend>

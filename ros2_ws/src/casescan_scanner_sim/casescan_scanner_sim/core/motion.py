@@ -1,0 +1,538 @@
+"""Timing of the robot program that executes a scan plan (ROS-free).
+
+A scan plan is a list of scanner poses in the workpiece frame; segment ``i`` is the motion
+*into* pose ``i`` (``kinds[i]`` says which kind of motion, ``trigger[i]`` whether the scanner
+trigger output is high during it). :class:`MotionProgram` turns the plan into a timed list of
+:class:`Segment` objects, as the robot controller would run them:
+
+* ``SCAN``: linear move at the plan's speed ``v`` with the acceleration limit ``a``
+  (trapezoidal velocity profile; triangular when the move is shorter than ``v**2 / a``),
+  duration ``L / v + v / a``.
+* ``ADJUST``: posture adjustment in place, duration ``adjust_time`` of the plan, the
+  orientation interpolated by slerp with a smooth (zero end velocity) profile
+  ``s = 3 u**2 - 2 u**3``.
+* ``RISE``, ``APPROACH``, ``RETREAT``: linear transit moves at ``transit_speed`` with the
+  same acceleration limit.
+* ``POSITIONER`` (program-internal, not a plan kind): the positioner turns the casing when
+  the plan's ``positioner_yaw`` changes between two poses; the scanner stays at rest in the
+  workpiece frame (coordinated motion) and the trigger is low.
+
+Every linear segment also interpolates the orientation (slerp, same path parameter); when
+the rotation needs longer than the translation at ``rotation_speed`` / ``rotation_accel``,
+the rotation profile sets the duration.
+
+Times are in s, lengths in m, angles in rad. Poses are homogeneous ``(4, 4)`` transforms of
+the scanner frame in the workpiece frame.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Callable, List, Optional, Sequence
+
+import numpy as np
+
+from casescan_planner.core import transforms as tf
+from casescan_scanner_sim.errors import MotionError
+
+# Segment kinds: the values of casescan_msgs/ScanPlan KIND_* and of the planner core's plan.
+KIND_SCAN = 0
+KIND_ADJUST = 1
+KIND_RISE = 2
+KIND_APPROACH = 3
+KIND_RETREAT = 4
+#: Program-internal segment: the positioner turns, the scanner rests in the workpiece frame.
+KIND_POSITIONER = 5
+
+KIND_NAMES = {KIND_SCAN: 'scan', KIND_ADJUST: 'adjust', KIND_RISE: 'rise',
+              KIND_APPROACH: 'approach', KIND_RETREAT: 'retreat',
+              KIND_POSITIONER: 'positioner'}
+
+#: Default acceleration limit of linear moves, m/s^2 (paper section 4.2).
+DEFAULT_ACCEL = 0.5
+#: Default speed of rises, approaches and retreats, m/s.
+DEFAULT_TRANSIT_SPEED = 0.25
+#: Default rotation speed limit of the scanner orientation in linear moves, rad/s.
+DEFAULT_ROTATION_SPEED = 0.5
+#: Default rotation acceleration limit, rad/s^2.
+DEFAULT_ROTATION_ACCEL = 1.0
+#: Default positioner yaw speed, rad/s, and acceleration, rad/s^2.
+DEFAULT_POSITIONER_SPEED = math.radians(30.0)
+DEFAULT_POSITIONER_ACCEL = math.radians(60.0)
+
+
+def trapezoid_duration(length: float, speed: float, accel: float) -> float:
+    """Duration of a rest-to-rest move with a trapezoidal velocity profile.
+
+    :param length: distance (m, or rad for rotations), >= 0.
+    :param speed: cruise speed limit (m/s or rad/s), > 0.
+    :param accel: acceleration limit (m/s^2 or rad/s^2), > 0; ``inf`` for a rectangular
+        profile.
+    :returns: duration, s: ``L / v + v / a`` when the cruise speed is reached, else
+        ``2 sqrt(L / a)`` (triangular profile).
+    """
+    if length <= 0.0:
+        return 0.0
+    if not math.isfinite(accel):
+        return length / speed
+    if length >= speed * speed / accel:
+        return length / speed + speed / accel
+    return 2.0 * math.sqrt(length / accel)
+
+
+def trapezoid_position(t: float, length: float, speed: float, accel: float) -> float:
+    """Distance covered at time ``t`` by the profile of :func:`trapezoid_duration`.
+
+    :param t: time since the start of the move, s (clamped to the move).
+    :param length: distance of the move (m or rad).
+    :param speed: cruise speed limit.
+    :param accel: acceleration limit (``inf`` allowed).
+    :returns: distance covered, in ``[0, length]``.
+    """
+    total = trapezoid_duration(length, speed, accel)
+    if total <= 0.0:
+        return length
+    t = min(max(t, 0.0), total)
+    if not math.isfinite(accel):
+        return length * t / total
+    if length >= speed * speed / accel:
+        t_ramp = speed / accel
+        peak = speed
+    else:
+        t_ramp = 0.5 * total
+        peak = accel * t_ramp
+    if t <= t_ramp:
+        return 0.5 * accel * t * t
+    if t <= total - t_ramp:
+        return 0.5 * accel * t_ramp * t_ramp + peak * (t - t_ramp)
+    rest = total - t
+    return length - 0.5 * accel * rest * rest
+
+
+def slerp(q0: np.ndarray, q1: np.ndarray, s: float) -> np.ndarray:
+    """Spherical linear interpolation of unit quaternions (x, y, z, w), shortest arc.
+
+    :param q0: start orientation, ``(4,)``.
+    :param q1: end orientation, ``(4,)``.
+    :param s: path parameter in ``[0, 1]``.
+    :returns: interpolated unit quaternion ``(4,)``.
+    """
+    q0 = np.asarray(q0, dtype=float)
+    q1 = np.asarray(q1, dtype=float)
+    if float(np.dot(q0, q1)) < 0.0:
+        q1 = -q1
+    rel = tf.quat_multiply(tf.quat_conjugate(q0), q1)
+    axis, angle = tf.axis_angle_from_quat(rel)
+    if angle < 1e-12:
+        return q0 / np.linalg.norm(q0)
+    step = tf.quat_from_axis_angle(axis, s * angle)
+    out = tf.quat_multiply(q0, step)
+    return out / np.linalg.norm(out)
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One timed motion of the robot program.
+
+    :param index: position in the program's segment list.
+    :param pose_index: plan pose this segment moves into.
+    :param kind: ``KIND_*``.
+    :param trigger: plan trigger flag during the segment (the robot's scan output).
+    :param t_start: start time since the program start, s.
+    :param t_end: end time, s.
+    :param p0: start position, ``(3,)`` m, workpiece frame.
+    :param p1: end position, ``(3,)`` m, workpiece frame.
+    :param q0: start orientation (x, y, z, w), workpiece frame.
+    :param q1: end orientation (x, y, z, w).
+    :param yaw0: positioner yaw at the start, rad.
+    :param yaw1: positioner yaw at the end, rad.
+    :param length: translation length, m.
+    :param angle: rotation angle of the scanner orientation, rad.
+    :param path_start: path length of the plan covered before this segment, m.
+    :param profile: ``'trapezoid'`` or ``'smooth'`` (posture adjustments).
+    :param profile_length: length of the governing profile (m or rad).
+    :param profile_speed: cruise speed of the governing profile.
+    :param profile_accel: acceleration of the governing profile.
+    """
+
+    index: int
+    pose_index: int
+    kind: int
+    trigger: bool
+    t_start: float
+    t_end: float
+    p0: np.ndarray
+    p1: np.ndarray
+    q0: np.ndarray
+    q1: np.ndarray
+    yaw0: float
+    yaw1: float
+    length: float
+    angle: float
+    path_start: float
+    profile: str = 'trapezoid'
+    profile_length: float = 0.0
+    profile_speed: float = 1.0
+    profile_accel: float = math.inf
+
+    @property
+    def duration(self) -> float:
+        """Duration of the segment, s."""
+        return self.t_end - self.t_start
+
+    def fraction(self, t: float) -> float:
+        """Path parameter ``s`` in ``[0, 1]`` at program time ``t`` (s)."""
+        if self.duration <= 0.0:
+            return 1.0
+        u = min(max((t - self.t_start) / self.duration, 0.0), 1.0)
+        if self.profile == 'smooth':
+            return u * u * (3.0 - 2.0 * u)
+        if self.profile_length <= 0.0:
+            return u
+        return trapezoid_position(t - self.t_start, self.profile_length, self.profile_speed,
+                                  self.profile_accel) / self.profile_length
+
+
+@dataclass(frozen=True)
+class MotionSample:
+    """State of the robot program at one instant.
+
+    :param t: program time, s.
+    :param segment: index into :attr:`MotionProgram.segments`.
+    :param pose_index: plan pose being moved to.
+    :param kind: segment kind (``KIND_*``).
+    :param trigger: plan trigger flag of the segment (the robot's scan output).
+    :param pose: scanner pose in the workpiece frame, ``(4, 4)``.
+    :param yaw: positioner yaw, rad.
+    :param path_done: path length covered since the program start, m.
+    :param progress: ``path_done`` as a fraction of the program's path (time fraction when
+        the program has no path), 0..1.
+    :param finished: whether ``t`` is at or past the end of the program.
+    """
+
+    t: float
+    segment: int
+    pose_index: int
+    kind: int
+    trigger: bool
+    pose: np.ndarray
+    yaw: float
+    path_done: float
+    progress: float
+    finished: bool
+
+
+@dataclass
+class MotionOptions:
+    """Motion limits of the robot program.
+
+    :param accel: acceleration limit of linear moves, m/s^2.
+    :param transit_speed: speed of rises, approaches and retreats, m/s.
+    :param rotation_speed: rotation speed limit of the scanner orientation in linear
+        moves, rad/s.
+    :param rotation_accel: rotation acceleration limit, rad/s^2.
+    :param positioner_speed: positioner yaw speed, rad/s.
+    :param positioner_accel: positioner yaw acceleration, rad/s^2.
+    """
+
+    accel: float = DEFAULT_ACCEL
+    transit_speed: float = DEFAULT_TRANSIT_SPEED
+    rotation_speed: float = DEFAULT_ROTATION_SPEED
+    rotation_accel: float = DEFAULT_ROTATION_ACCEL
+    positioner_speed: float = DEFAULT_POSITIONER_SPEED
+    positioner_accel: float = DEFAULT_POSITIONER_ACCEL
+
+    def validate(self) -> None:
+        """Check every limit is a finite positive number.
+
+        :raises MotionError: naming the bad limit.
+        """
+        for name in ('accel', 'transit_speed', 'rotation_speed', 'rotation_accel',
+                     'positioner_speed', 'positioner_accel'):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise MotionError(f'motion option {name} must be a finite number > 0, '
+                                  f'got {value!r}')
+
+
+def _plan_arrays(plan: Any) -> tuple:
+    """Validate and extract the arrays of a core scan plan.
+
+    :param plan: object with ``positions (N, 3)``, ``quaternions (N, 4)``, ``kinds (N,)``,
+        ``trigger (N,)``, ``positioner_yaw (N,) | None``, ``speed``, ``adjust_time``.
+    :returns: ``(positions, quaternions, kinds, trigger, yaw, speed, adjust_time)``.
+    :raises MotionError: on missing fields, wrong shapes, non-finite values or bad kinds.
+    """
+    try:
+        pos = np.asarray(plan.positions, dtype=float)
+        quat = np.asarray(plan.quaternions, dtype=float)
+        kinds = np.asarray(plan.kinds).astype(int)
+        trig = np.asarray(plan.trigger, dtype=bool)
+        yaw_field = getattr(plan, 'positioner_yaw', None)
+        speed = float(plan.speed)
+        adjust = float(plan.adjust_time)
+    except (AttributeError, TypeError, ValueError) as exc:
+        raise MotionError(f'not a usable scan plan: {exc}') from exc
+    n = pos.shape[0] if pos.ndim == 2 else -1
+    if n <= 0 or pos.shape != (n, 3):
+        raise MotionError(f'plan positions must have shape (N, 3) with N >= 1, got {pos.shape}')
+    if quat.shape != (n, 4) or kinds.shape != (n,) or trig.shape != (n,):
+        raise MotionError(f'plan arrays disagree in length: positions {pos.shape}, '
+                          f'quaternions {quat.shape}, kinds {kinds.shape}, '
+                          f'trigger {trig.shape}')
+    if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(quat))):
+        raise MotionError('plan poses contain NaN or infinity')
+    norms = np.linalg.norm(quat, axis=1)
+    if np.any(norms < 1e-9):
+        raise MotionError('plan contains a zero quaternion')
+    quat = quat / norms[:, None]
+    bad = ~np.isin(kinds, list(KIND_NAMES)[:5])
+    if np.any(bad):
+        raise MotionError(f'plan pose {int(np.argmax(bad))} has unknown segment kind '
+                          f'{int(kinds[np.argmax(bad)])}; allowed 0..4 (ScanPlan.KIND_*)')
+    if yaw_field is None or len(yaw_field) == 0:
+        yaw = np.zeros(n)
+    else:
+        yaw = np.asarray(yaw_field, dtype=float)
+        if yaw.shape != (n,) or not np.all(np.isfinite(yaw)):
+            raise MotionError(f'plan positioner_yaw must be empty or finite with shape ({n},), '
+                              f'got {yaw.shape}')
+    if not (math.isfinite(speed) and speed > 0.0):
+        raise MotionError(f'plan speed must be a finite number > 0 m/s, got {speed}')
+    if not (math.isfinite(adjust) and adjust >= 0.0):
+        raise MotionError(f'plan adjust_time must be finite and >= 0 s, got {adjust}')
+    return pos, quat, kinds, trig, yaw, speed, adjust
+
+
+@dataclass
+class MotionProgram:
+    """The timed robot program of a scan plan (from ``start_index`` to the end).
+
+    The robot starts at rest at pose ``start_index - 1`` (pose 0 when ``start_index`` is 0,
+    where segment 0 then has zero duration) unless ``start_pose`` is given, in which case
+    the first segment is a linear transit move from there.
+
+    :param plan: core scan plan (see :func:`_plan_arrays` for the fields used).
+    :param options: motion limits.
+    :param start_index: first plan pose to move into, ``0 <= start_index < N``.
+    :param start_pose: optional scanner pose ``(4, 4)`` (workpiece frame) the robot is at.
+    :raises MotionError: on a bad plan, bad options or an out-of-range start index.
+    """
+
+    plan: Any
+    options: MotionOptions = field(default_factory=MotionOptions)
+    start_index: int = 0
+    start_pose: Optional[np.ndarray] = None
+    segments: List[Segment] = field(init=False)
+
+    def __post_init__(self) -> None:
+        """Build the segment list."""
+        self.options.validate()
+        pos, quat, kinds, trig, yaw, speed, adjust = _plan_arrays(self.plan)
+        n = pos.shape[0]
+        if not (isinstance(self.start_index, (int, np.integer)) and 0 <= self.start_index < n):
+            raise MotionError(f'start index {self.start_index} out of range: the plan has {n} '
+                              f'poses, allowed 0..{n - 1}')
+        self.positions, self.quaternions, self.kinds = pos, quat, kinds
+        self.trigger, self.yaw, self.speed, self.adjust_time = trig, yaw, speed, adjust
+        k = int(self.start_index)
+        if self.start_pose is not None:
+            sp = np.asarray(self.start_pose, dtype=float)
+            p_prev, q_prev = tf.pose_from_matrix(sp)
+        else:
+            prev = max(k - 1, 0)
+            p_prev, q_prev = pos[prev], quat[prev]
+        yaw_prev = float(yaw[max(k - 1, 0)])
+        segs: List[Segment] = []
+        t = 0.0
+        path = 0.0
+        for i in range(k, n):
+            if abs(yaw[i] - yaw_prev) > 1e-12:
+                seg = self._positioner_segment(len(segs), i, t, p_prev, q_prev, yaw_prev,
+                                               float(yaw[i]), path)
+                segs.append(seg)
+                t = seg.t_end
+                yaw_prev = float(yaw[i])
+            first_free = (i == k and self.start_pose is None and k == 0)
+            seg = self._move_segment(len(segs), i, int(kinds[i]), bool(trig[i]), t, p_prev,
+                                     q_prev, pos[i], quat[i], yaw_prev, path, first_free)
+            segs.append(seg)
+            t = seg.t_end
+            path += seg.length
+            p_prev, q_prev = pos[i], quat[i]
+        self.segments = segs
+        self._t_starts = np.array([s.t_start for s in segs])
+        self._total_path = path
+
+    def _positioner_segment(self, index: int, pose_index: int, t: float, p: np.ndarray,
+                            q: np.ndarray, yaw0: float, yaw1: float, path: float) -> Segment:
+        """Segment in which only the positioner turns from ``yaw0`` to ``yaw1`` (rad)."""
+        o = self.options
+        turn = abs(yaw1 - yaw0)
+        dur = trapezoid_duration(turn, o.positioner_speed, o.positioner_accel)
+        return Segment(index, pose_index, KIND_POSITIONER, False, t, t + dur, p.copy(),
+                       p.copy(), q.copy(), q.copy(), yaw0, yaw1, 0.0, 0.0, path,
+                       'trapezoid', turn, o.positioner_speed, o.positioner_accel)
+
+    def _move_segment(self, index: int, pose_index: int, kind: int, trigger: bool, t: float,
+                      p0: np.ndarray, q0: np.ndarray, p1: np.ndarray, q1: np.ndarray,
+                      yaw: float, path: float, free: bool) -> Segment:
+        """Segment of the robot moving from pose (p0, q0) into pose (p1, q1).
+
+        :param free: the robot is already at the pose (first segment of a run from pose 0):
+            zero duration.
+        """
+        o = self.options
+        length = float(np.linalg.norm(p1 - p0))
+        angle = float(tf.quat_angle_between(q0, q1))
+        if free:
+            return Segment(index, pose_index, kind, trigger, t, t, p1.copy(), p1.copy(),
+                           q1.copy(), q1.copy(), yaw, yaw, 0.0, 0.0, path)
+        if kind == KIND_ADJUST:
+            return Segment(index, pose_index, kind, trigger, t, t + self.adjust_time,
+                           p0.copy(), p1.copy(), q0.copy(), q1.copy(), yaw, yaw, length,
+                           angle, path, 'smooth')
+        speed = self.speed if kind == KIND_SCAN else o.transit_speed
+        t_lin = trapezoid_duration(length, speed, o.accel)
+        t_rot = trapezoid_duration(angle, o.rotation_speed, o.rotation_accel)
+        if t_lin >= t_rot:
+            prof = (length, speed, o.accel)
+        else:
+            prof = (angle, o.rotation_speed, o.rotation_accel)
+        dur = max(t_lin, t_rot)
+        return Segment(index, pose_index, kind, trigger, t, t + dur, p0.copy(), p1.copy(),
+                       q0.copy(), q1.copy(), yaw, yaw, length, angle, path, 'trapezoid',
+                       *prof)
+
+    @property
+    def duration(self) -> float:
+        """Total duration of the program, s."""
+        return self.segments[-1].t_end if self.segments else 0.0
+
+    @property
+    def path_length(self) -> float:
+        """Total translation length of the program, m."""
+        return self._total_path
+
+    def segment_at(self, t: float) -> int:
+        """Index of the segment running at program time ``t`` (s).
+
+        At a boundary the later segment is returned; zero-duration segments are passed over
+        (they are complete as soon as their start time is reached).
+        """
+        idx = int(np.searchsorted(self._t_starts, t, side='right')) - 1
+        idx = min(max(idx, 0), len(self.segments) - 1)
+        while idx < len(self.segments) - 1 and self.segments[idx].t_end <= t:
+            idx += 1
+        return idx
+
+    def sample(self, t: float) -> MotionSample:
+        """State of the program at time ``t``.
+
+        :param t: program time, s (clamped to ``[0, duration]``).
+        :returns: the sample (pose in the workpiece frame).
+        """
+        t = min(max(float(t), 0.0), self.duration)
+        seg = self.segments[self.segment_at(t)]
+        s = seg.fraction(t)
+        p = seg.p0 + s * (seg.p1 - seg.p0)
+        q = slerp(seg.q0, seg.q1, s)
+        yaw = seg.yaw0 + s * (seg.yaw1 - seg.yaw0)
+        path_done = seg.path_start + s * seg.length
+        if self._total_path > 0.0:
+            progress = path_done / self._total_path
+        else:
+            progress = t / self.duration if self.duration > 0.0 else 1.0
+        return MotionSample(t, seg.index, seg.pose_index, seg.kind, seg.trigger,
+                            tf.pose_matrix(p, q), float(yaw), float(path_done),
+                            float(min(max(progress, 0.0), 1.0)), t >= self.duration)
+
+    def times(self, frame_rate: float) -> np.ndarray:
+        """Sample times at ``frame_rate`` (Hz) from 0 to the end, the end included.
+
+        :returns: ``(F,)`` times, s.
+        """
+        n = int(math.floor(self.duration * frame_rate + 1e-9))
+        t = np.arange(n + 1) / frame_rate
+        if t[-1] < self.duration - 1e-12:
+            t = np.append(t, self.duration)
+        return t
+
+    def kind_durations(self) -> dict:
+        """Total time per segment kind, s: ``{kind name: seconds}``."""
+        out: dict = {}
+        for seg in self.segments:
+            name = KIND_NAMES[seg.kind]
+            out[name] = out.get(name, 0.0) + seg.duration
+        return out
+
+
+@dataclass
+class JointSpeedViolation:
+    """A joint faster than its limit between two samples.
+
+    :param t: program time of the later sample, s.
+    :param pose_index: plan pose being moved to.
+    :param joint: joint index 0..5.
+    :param speed: joint speed, rad/s.
+    :param limit: speed limit, rad/s.
+    """
+
+    t: float
+    pose_index: int
+    joint: int
+    speed: float
+    limit: float
+
+
+def joint_speed_violations(q_prev: np.ndarray, q: np.ndarray, dt: float,
+                           limits: Sequence[float]) -> List[tuple]:
+    """Joints whose speed between two joint vectors exceeds the limit.
+
+    :param q_prev: joints ``(6,)`` rad at the earlier sample.
+    :param q: joints ``(6,)`` rad at the later sample.
+    :param dt: time between the samples, s (> 0).
+    :param limits: speed limits ``(6,)``, rad/s.
+    :returns: ``[(joint, speed rad/s, limit rad/s), ...]``.
+    """
+    if dt <= 0.0:
+        return []
+    speed = np.abs(np.asarray(q) - np.asarray(q_prev)) / dt
+    lim = np.asarray(limits, dtype=float)
+    return [(int(j), float(speed[j]), float(lim[j])) for j in np.nonzero(speed > lim)[0]]
+
+
+def check_joint_speeds(program: MotionProgram,
+                       joints_of: Callable[[MotionSample, Optional[np.ndarray]],
+                                           Optional[np.ndarray]],
+                       limits: Sequence[float], frame_rate: float = 60.0
+                       ) -> tuple:
+    """Sample the program and check the joint speeds of the robot following it.
+
+    :param program: the timed program.
+    :param joints_of: ``joints_of(sample, q_prev) -> q (6,) | None``: the inverse kinematics
+        (continuous with ``q_prev``); None where there is no solution.
+    :param limits: joint speed limits ``(6,)``, rad/s.
+    :param frame_rate: sampling rate, Hz.
+    :returns: ``(violations, max_speed, no_solution)``: a list of
+        :class:`JointSpeedViolation`, the maximum speed per joint ``(6,)`` rad/s and the
+        list of sample times without an IK solution.
+    """
+    violations: List[JointSpeedViolation] = []
+    max_speed = np.zeros(6)
+    no_solution: List[float] = []
+    q_prev: Optional[np.ndarray] = None
+    t_prev = 0.0
+    for t in program.times(frame_rate):
+        sample = program.sample(t)
+        q = joints_of(sample, q_prev)
+        if q is None:
+            no_solution.append(float(t))
+            continue
+        if q_prev is not None and t > t_prev:
+            dt = t - t_prev
+            max_speed = np.maximum(max_speed, np.abs(q - q_prev) / dt)
+            for j, spd, lim in joint_speed_violations(q_prev, q, dt, limits):
+                violations.append(JointSpeedViolation(float(t), sample.pose_index, j, spd, lim))
+        q_prev, t_prev = q, t
+    return violations, max_speed, no_solution

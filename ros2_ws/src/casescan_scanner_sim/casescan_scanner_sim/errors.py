@@ -1,0 +1,37 @@
+"""Exception classes of casescan_scanner_sim.
+
+Every error the simulator raises on bad input derives from :class:`SimError`, so a node can
+catch one class and answer ``success=false`` with the message. Add new classes here.
+"""
+
+
+class SimError(Exception):
+    """Base class of all casescan_scanner_sim errors."""
+
+
+class KinematicsError(SimError):
+    """Bad input to the robot kinematics (wrong shape, non-finite values, bad parameters)."""
+
+
+class CellError(SimError):
+    """Inconsistent or impossible cell layout (transforms, sizes, margins)."""
+
+
+class WorldError(SimError):
+    """Failure to build or use the PyBullet world (missing URDF, bad mesh, closed world)."""
+
+
+class ReachError(SimError):
+    """Bad input to the reachability checker (pose array shape, yaw length, ...)."""
+
+
+class MotionError(SimError):
+    """A scan plan or motion option cannot be turned into a timed robot program."""
+
+
+class TrackerError(SimError):
+    """Bad optical tracker parameters or inputs (pose, targets, working volume, noise)."""
+
+
+class ExecutionError(SimError):
+    """A scan plan cannot be executed (bad plan, start index, options, trigger source)."""

@@ -1,0 +1,181 @@
+"""Unit tests of casescan_scanner_sim.core.motion (robot program timing)."""
+import math
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+import pytest
+
+from casescan_planner.core import transforms as tf
+from casescan_scanner_sim.core import motion as mo
+
+
+@dataclass
+class _Plan:
+    """Minimal core-plan-like object (the fields the motion program reads)."""
+
+    positions: np.ndarray
+    quaternions: np.ndarray
+    kinds: np.ndarray
+    trigger: np.ndarray
+    positioner_yaw: Optional[np.ndarray] = None
+    speed: float = 0.04
+    adjust_time: float = 0.5
+
+
+def _square_plan(side: float = 0.3, yaw: Optional[list] = None) -> _Plan:
+    """Approach, then 4 scan moves of ``side`` m around a square with adjustments between."""
+    pos = [[0.0, -0.2, 0.0]]
+    quat = [[0.0, 0.0, 0.0, 1.0]]
+    kinds = [mo.KIND_APPROACH]
+    corners = [[0.0, 0.0, 0.0], [side, 0.0, 0.0], [side, side, 0.0], [0.0, side, 0.0],
+               [0.0, 0.0, 0.0]]
+    pos.append(corners[0])
+    quat.append([0.0, 0.0, 0.0, 1.0])
+    kinds.append(mo.KIND_APPROACH)
+    for k in range(1, 5):
+        yaw_q = tf.quat_from_axis_angle([0, 0, 1], (k - 1) * math.pi / 2)
+        pos.append(corners[k])
+        quat.append(yaw_q)
+        kinds.append(mo.KIND_SCAN)
+        if k < 4:
+            pos.append(corners[k])
+            quat.append(tf.quat_from_axis_angle([0, 0, 1], k * math.pi / 2))
+            kinds.append(mo.KIND_ADJUST)
+    pos.append([0.0, 0.0, 0.1])
+    quat.append(quat[-1])
+    kinds.append(mo.KIND_RETREAT)
+    kinds = np.array(kinds, dtype=np.uint8)
+    return _Plan(np.array(pos), np.array(quat), kinds, kinds == mo.KIND_SCAN,
+                 None if yaw is None else np.array(yaw))
+
+
+def test_trapezoid_duration_known_values():
+    # cruise reached: L/v + v/a
+    assert mo.trapezoid_duration(0.3, 0.04, 0.5) == pytest.approx(0.3 / 0.04 + 0.04 / 0.5)
+    # triangular: 2 sqrt(L/a)
+    assert mo.trapezoid_duration(0.001, 0.04, 0.5) == pytest.approx(2 * math.sqrt(0.002))
+    assert mo.trapezoid_duration(0.0, 0.04, 0.5) == 0.0
+    assert mo.trapezoid_duration(1.0, 0.5, math.inf) == pytest.approx(2.0)
+
+
+@pytest.mark.parametrize('length', [0.3, 0.0032, 0.001])
+def test_trapezoid_position_limits(length):
+    v, a = 0.04, 0.5
+    total = mo.trapezoid_duration(length, v, a)
+    t = np.linspace(0.0, total, 2001)
+    s = np.array([mo.trapezoid_position(x, length, v, a) for x in t])
+    assert s[0] == pytest.approx(0.0)
+    assert s[-1] == pytest.approx(length)
+    assert np.all(np.diff(s) >= -1e-15)
+    vel = np.diff(s) / np.diff(t)
+    acc = np.diff(vel) / np.diff(t)[1:]
+    assert vel.max() <= v * (1 + 1e-6)
+    assert np.abs(acc).max() <= a * 1.02
+
+
+def test_program_durations_per_kind():
+    plan = _square_plan(0.3)
+    prog = mo.MotionProgram(plan)
+    v, a = plan.speed, mo.DEFAULT_ACCEL
+    per_kind = prog.kind_durations()
+    assert per_kind['scan'] == pytest.approx(4 * (0.3 / v + v / a))
+    assert per_kind['adjust'] == pytest.approx(3 * plan.adjust_time)
+    # first segment: the robot is already at pose 0
+    assert prog.segments[0].duration == 0.0
+    vt = mo.DEFAULT_TRANSIT_SPEED
+    assert per_kind['approach'] == pytest.approx(mo.trapezoid_duration(0.2, vt, a))
+    assert per_kind['retreat'] == pytest.approx(mo.trapezoid_duration(0.1, vt, a))
+    assert prog.duration == pytest.approx(sum(per_kind.values()))
+    assert prog.path_length == pytest.approx(0.2 + 4 * 0.3 + 0.1)
+
+
+def test_sample_follows_path_and_trigger():
+    plan = _square_plan(0.3)
+    prog = mo.MotionProgram(plan)
+    scan = next(s for s in prog.segments if s.kind == mo.KIND_SCAN)
+    mid = 0.5 * (scan.t_start + scan.t_end)
+    smp = prog.sample(mid)
+    assert smp.kind == mo.KIND_SCAN and smp.trigger
+    assert smp.pose[:3, 3] == pytest.approx([0.15, 0.0, 0.0], abs=1e-9)
+    assert smp.progress == pytest.approx((0.2 + 0.15) / prog.path_length)
+    adj = next(s for s in prog.segments if s.kind == mo.KIND_ADJUST)
+    smp = prog.sample(0.5 * (adj.t_start + adj.t_end))
+    assert smp.kind == mo.KIND_ADJUST and not smp.trigger
+    # in place, half-way through the 90 deg turn
+    assert smp.pose[:3, 3] == pytest.approx([0.3, 0.0, 0.0], abs=1e-12)
+    q = tf.quat_from_matrix(smp.pose[:3, :3])
+    assert float(tf.quat_angle_between(q, [0, 0, 0, 1])) == pytest.approx(math.pi / 4)
+    end = prog.sample(prog.duration + 5.0)
+    assert end.finished and end.pose[:3, 3] == pytest.approx([0.0, 0.0, 0.1])
+    assert end.segment == len(prog.segments) - 1
+
+
+def test_scan_speed_and_accel_limits_in_samples():
+    plan = _square_plan(0.3)
+    prog = mo.MotionProgram(plan)
+    t = prog.times(240.0)
+    p = np.array([prog.sample(x).pose[:3, 3] for x in t])
+    kinds = np.array([prog.sample(x).kind for x in t])
+    v = np.linalg.norm(np.diff(p, axis=0), axis=1) / np.diff(t)
+    scan = (kinds[1:] == mo.KIND_SCAN) & (kinds[:-1] == mo.KIND_SCAN)
+    assert v[scan].max() == pytest.approx(plan.speed, rel=1e-3)
+    assert v.max() <= mo.DEFAULT_TRANSIT_SPEED * (1 + 1e-6)
+
+
+def test_start_index_resumes_from_previous_pose():
+    plan = _square_plan(0.3)
+    full = mo.MotionProgram(plan)
+    k = 4
+    part = mo.MotionProgram(plan, start_index=k)
+    assert part.segments[0].pose_index == k
+    assert part.segments[0].p0 == pytest.approx(plan.positions[k - 1])
+    tail = sum(s.duration for s in full.segments if s.pose_index >= k)
+    assert part.duration == pytest.approx(tail)
+    with pytest.raises(mo.MotionError, match='out of range'):
+        mo.MotionProgram(plan, start_index=len(plan.kinds))
+
+
+def test_positioner_turn_inserted_with_trigger_low():
+    n = len(_square_plan().kinds)
+    yaw = [0.0] * 5 + [0.5] * (n - 5)
+    prog = mo.MotionProgram(_square_plan(yaw=yaw))
+    turns = [s for s in prog.segments if s.kind == mo.KIND_POSITIONER]
+    assert len(turns) == 1 and not turns[0].trigger
+    assert turns[0].pose_index == 5
+    assert turns[0].duration == pytest.approx(mo.trapezoid_duration(
+        0.5, mo.DEFAULT_POSITIONER_SPEED, mo.DEFAULT_POSITIONER_ACCEL))
+    smp = prog.sample(0.5 * (turns[0].t_start + turns[0].t_end))
+    assert 0.0 < smp.yaw < 0.5
+    assert smp.pose[:3, 3] == pytest.approx(turns[0].p0)
+
+
+@pytest.mark.parametrize('change, match', [
+    (dict(positions=np.zeros((3, 2))), 'shape'),
+    (dict(kinds=np.array([0, 9, 0])), 'unknown segment kind'),
+    (dict(speed=0.0), 'speed'),
+    (dict(positions=np.full((3, 3), np.nan)), 'NaN'),
+])
+def test_bad_plans_rejected(change, match):
+    base = dict(positions=np.zeros((3, 3)), quaternions=np.tile([0, 0, 0, 1.0], (3, 1)),
+                kinds=np.zeros(3, dtype=np.uint8), trigger=np.ones(3, bool))
+    base.update(change)
+    with pytest.raises(mo.MotionError, match=match):
+        mo.MotionProgram(_Plan(**base))
+
+
+def test_joint_speed_check_flags_fast_joint():
+    prog = mo.MotionProgram(_square_plan(0.3))
+
+    def joints_of(sample, q_prev):
+        # a fake robot whose joint 0 is the x coordinate scaled by 100 rad/m
+        q = np.zeros(6)
+        q[0] = 100.0 * sample.pose[0, 3]
+        return q
+
+    limits = np.radians([110, 110, 110, 190, 150, 210])
+    violations, vmax, missing = mo.check_joint_speeds(prog, joints_of, limits, 60.0)
+    assert not missing
+    # 0.04 m/s * 100 = 4 rad/s > 1.92 rad/s during the x scan moves only
+    assert violations and {v.joint for v in violations} == {0}
+    assert vmax[0] == pytest.approx(4.0, rel=0.02)
