@@ -18,7 +18,8 @@ setup(
     zip_safe=True,
     maintainer='casescan maintainers',
     maintainer_email='maintainers@casescan.dev',
-    description="I/O module model of the casescan cell: trigger state machine with latched faults, watchdog, the io node and a Modbus/TCP backend.",
+    description=('I/O module model of the casescan cell: trigger state machine with latched '
+                 'faults, watchdog, the io node and a Modbus/TCP backend.'),
     license='Apache-2.0',
     entry_points={'console_scripts': ['io_node = casescan_io.io_node:main']},
 )

@@ -76,8 +76,8 @@ FIRE: Dict[str, Callable[[Bench], None]] = {
     'inject': lambda b: b.m.inject('protective_stop', b.t, 'training'),
     'arm': lambda b: b.m.arm(True, b.t),
     'auto_arm': _auto_arm,
-    'scan_start': lambda b: [b.set(n, True) for n in ('program_running', 'tracking',
-                                                       'scan_active')],
+    'scan_start': lambda b: [b.set(n, True)
+                             for n in ('program_running', 'tracking', 'scan_active')],
     'scan_end': lambda b: b.set('scan_active', False),
     'program_stop': lambda b: b.set('program_running', False),
     'tracking_lost': lambda b: b.set('tracking', False),
@@ -326,8 +326,8 @@ def test_random_sequences_keep_the_invariants() -> None:
         roll = rng.random()
         if roll < 0.6:
             name = rng.choice(INPUTS)
-            m.set_input(name, rng.random() < (0.1 if name in ('protective_stop',
-                                                               'trigger_feedback') else 0.8), t)
+            rare = name in ('protective_stop', 'trigger_feedback')
+            m.set_input(name, rng.random() < (0.1 if rare else 0.8), t)
         elif roll < 0.75:
             m.arm(rng.random() < 0.8, t)
         elif roll < 0.9:

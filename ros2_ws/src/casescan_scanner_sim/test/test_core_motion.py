@@ -179,3 +179,22 @@ def test_joint_speed_check_flags_fast_joint():
     # 0.04 m/s * 100 = 4 rad/s > 1.92 rad/s during the x scan moves only
     assert violations and {v.joint for v in violations} == {0}
     assert vmax[0] == pytest.approx(4.0, rel=0.02)
+
+
+def test_paper_plan_duration_close_to_eq18():
+    from casescan_planner.core.casing import paper_casing
+    from casescan_planner.core.plan import plan_scan
+    from casescan_planner.core.scanner import paper_scanner
+
+    plan = plan_scan(paper_casing(), paper_scanner())
+    prog = mo.MotionProgram(plan)
+    per_kind = prog.kind_durations()
+    n_scan = int(np.count_nonzero(plan.kinds == mo.KIND_SCAN))
+    # scan moves: L / v plus one v / a ramp per move (trapezoid), exactly
+    assert per_kind['scan'] == pytest.approx(plan.scan_length / plan.speed
+                                             + n_scan * plan.speed / mo.DEFAULT_ACCEL)
+    assert per_kind['adjust'] == pytest.approx(
+        np.count_nonzero(plan.kinds == mo.KIND_ADJUST) * plan.adjust_time)
+    # whole program vs the paper's T = Q / v + N t: ramps add, faster rises save
+    assert prog.duration == pytest.approx(plan.estimated_duration, rel=0.04)
+    assert prog.duration == pytest.approx(464.375, rel=0.04)

@@ -53,7 +53,7 @@ class TopicSpec:
     depth: int = 100
 
     def rosbags_qos(self) -> Qos:
-        """QoS profile in rosbags' form, for ``offered_qos_profiles`` in the bag metadata."""
+        """Return the QoS in rosbags' form, for ``offered_qos_profiles`` of the metadata."""
         return Qos(
             history=QosHistory.KEEP_LAST, depth=int(self.depth),
             reliability=(QosReliability.RELIABLE if self.reliability == 'reliable'
@@ -76,9 +76,9 @@ SESSION_TOPICS: tuple[TopicSpec, ...] = (
     TopicSpec('joint_states', 'sensor_msgs/msg/JointState', depth=500),
     TopicSpec('sim/status', 'casescan_msgs/msg/ScanProgress', depth=100),
     TopicSpec('io/state', 'casescan_msgs/msg/IoState', depth=100),
-    TopicSpec('io/events', 'casescan_msgs/msg/IoEvent', depth=100),
+    TopicSpec('io/events', 'casescan_msgs/msg/IoEvent', 'transient_local', depth=100),
     TopicSpec('io/scanner/trigger', 'std_msgs/msg/Bool', 'transient_local', depth=10),
-    TopicSpec('/clock', 'rosgraph_msgs/msg/Clock', 'volatile', 'best_effort', depth=100),
+    TopicSpec('/clock', 'rosgraph_msgs/msg/Clock', depth=100),
 )
 
 
@@ -115,6 +115,7 @@ class BagWriter:
 
     def __init__(self, path: Path, topics: Sequence[TopicSpec], typestore: Typestore,
                  flush_period: float = 0.5, fsync: bool = False) -> None:
+        """Validate the configuration; the bag is created by :meth:`open`."""
         if not flush_period > 0:
             raise BagError(f'flush_period must be > 0 s, got {flush_period}')
         unknown = [t.msgtype for t in topics if t.msgtype not in typestore.fielddefs]
@@ -122,7 +123,8 @@ class BagWriter:
             raise BagError(f'message types not in the typestore: {sorted(set(unknown))}')
         names = [t.name for t in topics]
         if len(set(names)) != len(names):
-            raise BagError(f'topics listed twice: {sorted({n for n in names if names.count(n) > 1})}')
+            twice = sorted({n for n in names if names.count(n) > 1})
+            raise BagError(f'topics listed twice: {twice}')
         self.path = Path(path)
         self.topics = list(topics)
         self.typestore = typestore
@@ -450,4 +452,3 @@ def ensure_readable(bag_dir: Path) -> Optional[RecoveryResult]:
     if not (bag_dir / 'metadata.yaml').exists():
         raise BagError(f'{bag_dir} is not a rosbag2 directory (no metadata.yaml, no .mcap file)')
     return None
-

@@ -31,7 +31,8 @@ def cloud_problem(msg: Any) -> Optional[str]:
     if row_step < width * step:
         return f'row_step {row_step} < width {width} x point_step {step}'
     if size != height * row_step:
-        return f'data has {size} bytes, height {height} x row_step {row_step} = {height * row_step}'
+        return (f'data has {size} bytes, height {height} x row_step {row_step} = '
+                f'{height * row_step}')
     for f in msg.fields:
         code = POINT_FIELD_TYPES.get(int(f.datatype))
         if code is None:

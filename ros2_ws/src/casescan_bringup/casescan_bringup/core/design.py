@@ -131,7 +131,8 @@ class AnalyticCone:
 
 
 def casing_from_geometry(bottom_radius: float, height: float, cone_angle: float,
-                         wall_thickness: float, with_features: bool = False) -> DesignCasing:
+                         wall_thickness: float, with_features: bool = False,
+                         mesh_file: str = '') -> DesignCasing:
     """Design casing of a plan's ``CasingGeometry``: the planner's model when installed.
 
     :param bottom_radius: R0, m.
@@ -139,6 +140,7 @@ def casing_from_geometry(bottom_radius: float, height: float, cone_angle: float,
     :param cone_angle: beta, rad.
     :param wall_thickness: nominal wall, m.
     :param with_features: whether the chemically milled features are part of the design.
+    :param mesh_file: mesh of the real part ('' = the parametric cone).
     :returns: ``casescan_planner.core.casing.ConeCasing`` when that module is importable, else
         an :class:`AnalyticCone` (no features).
     :raises ReportError: for impossible geometry.
@@ -148,9 +150,15 @@ def casing_from_geometry(bottom_radius: float, height: float, cone_angle: float,
     except ImportError:
         planner_casing = None
     if planner_casing is not None and hasattr(planner_casing, 'casing_from_parameters'):
-        return planner_casing.casing_from_parameters(
-            bottom_radius=bottom_radius, height=height, cone_angle=cone_angle,
-            wall_thickness=wall_thickness, with_features=with_features)
+        try:
+            return planner_casing.casing_from_parameters(
+                bottom_radius=bottom_radius, height=height, cone_angle=cone_angle,
+                wall_thickness=wall_thickness, mesh_file=mesh_file,
+                with_features=with_features)
+        except Exception as exc:  # the planner's CasingError and mesh loading errors
+            raise ReportError(f'cannot build the design casing: {exc}') from exc
+    if mesh_file:
+        raise ReportError('a mesh casing needs casescan_planner (not installed)')
     return AnalyticCone(float(bottom_radius), float(height), float(cone_angle),
                         float(wall_thickness))
 

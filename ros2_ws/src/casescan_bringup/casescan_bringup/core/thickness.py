@@ -35,7 +35,7 @@ def _group_median(keys: np.ndarray, values: np.ndarray, size: int) -> np.ndarray
 
 
 def _group_range(keys: np.ndarray, values: np.ndarray, size: int) -> np.ndarray:
-    """max - min of ``values`` per key; 0 for absent keys."""
+    """Return max - min of ``values`` per key; 0 for absent keys."""
     hi = np.full(size, -np.inf)
     lo = np.full(size, np.inf)
     np.maximum.at(hi, keys, values)

@@ -371,6 +371,7 @@ class IoModule:
 
     def __init__(self, config: Optional[IoConfig] = None, now: float = 0.0,
                  initial: Optional[Mapping[str, bool]] = None, history: int = 1000) -> None:
+        """Start DISARMED at ``now`` (armed at once with ``auto_arm`` if the conditions hold)."""
         self._config = config if config is not None else IoConfig()
         self._config.validate()
         levels = dict(INITIAL_INPUTS)
@@ -412,7 +413,7 @@ class IoModule:
 
     @property
     def fault(self) -> Fault:
-        """The latched fault (``Fault.NONE`` if none)."""
+        """Latched fault; ``Fault.NONE`` when there is none."""
         return self._fault
 
     @property
@@ -440,10 +441,14 @@ class IoModule:
     def configure(self, config: IoConfig, now: float) -> None:
         """Replace the configuration; pending debounce and output changes keep their times.
 
+        Turning ``auto_arm`` on also turns the arm switch on.
+
         :raises IoConfigError: for an invalid configuration (the old one stays).
         """
         config.validate()
         self._advance(now)
+        if config.auto_arm and not self._config.auto_arm:
+            self._switch = True
         self._config = config
         self._step()
 
@@ -487,7 +492,7 @@ class IoModule:
         return [t for t in self.history if t.sequence > mark]
 
     def arm(self, on: bool, now: float) -> Result:
-        """Operator arm switch: arm (``on``) or disarm.
+        """Set the operator arm switch: on arms the module, off disarms it.
 
         :param on: true to arm, false to disarm.
         :param now: time of the request, s.

@@ -217,7 +217,7 @@ class ConeCasing:
         raise CasingError(f"surface must be 'outer' or 'inner', got {surface!r}")
 
     def surface_normal(self, surface: str, theta: np.ndarray) -> np.ndarray:
-        """Unit normal of the nominal wall pointing out of the material.
+        """Return the unit normal of the nominal wall pointing out of the material.
 
         :param surface: ``'outer'`` (outward and down) or ``'inner'`` (toward the axis, up).
         :param theta: azimuths, rad, shape ``(N,)`` or scalar.
@@ -306,7 +306,7 @@ class ConeCasing:
 
     # ------------------------------------------------------------------ mesh
     def mesh(self, spacing: float = 0.005) -> trimesh.Trimesh:
-        """Closed watertight triangle mesh of the wall solid (outer, inner, both rims).
+        """Build a closed watertight triangle mesh of the wall solid (outer, inner, rims).
 
         The outer wall is a height field on a ``(theta, z)`` grid of about ``spacing``
         (arc and axial), with extra grid lines just inside and outside every pocket edge so
@@ -445,8 +445,8 @@ def paper_features(bottom_radius: float = 0.425, height: float = 0.60,
     boss_t = 0.008
     boss_d = 0.050
     rib_z = [height / 3.0, 2.0 * height / 3.0]
-    bands = [(land, rib_z[0] - 0.5 * rib_circ), (rib_z[0] + 0.5 * rib_circ,
-                                                  rib_z[1] - 0.5 * rib_circ),
+    bands = [(land, rib_z[0] - 0.5 * rib_circ),
+             (rib_z[0] + 0.5 * rib_circ, rib_z[1] - 0.5 * rib_circ),
              (rib_z[1] + 0.5 * rib_circ, height - land)]
     feats: List[Feature] = []
     for z0, z1 in bands:
@@ -511,8 +511,10 @@ def _fit_line(z: np.ndarray, r: np.ndarray, w: np.ndarray) -> Tuple[float, float
 
 def _nominal_level(resid: np.ndarray, w: np.ndarray, bin_width: float = 2.5e-4,
                    min_share: float = 0.15) -> float:
-    """Nominal level of a wall with milled features: the highest residual level that holds
-    at least ``min_share`` of the wall area (ribs and lands above pockets, bosses ignored).
+    """Find the nominal level of a wall with milled features.
+
+    It is the highest residual level that holds at least ``min_share`` of the wall area
+    (ribs and lands lie above pockets; bosses hold too little area to count).
 
     :param resid: radial residuals to a fitted line, m.
     :param w: area weights.
@@ -771,7 +773,7 @@ def casing_from_parameters(bottom_radius: float, height: float, cone_angle: floa
 
 
 def scaled_paper_features(casing: ConeCasing) -> Tuple[Feature, ...]:
-    """The paper's feature layout fitted to another cone (pockets to half the wall).
+    """Fit the paper's feature layout to another cone (pockets to half the wall).
 
     :param casing: a feature-free cone.
     :returns: features; empty if the casing is too short for the 40 mm lands and ribs.

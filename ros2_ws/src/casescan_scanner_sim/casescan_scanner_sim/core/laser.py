@@ -61,6 +61,9 @@ GOLDEN_STEP = (math.sqrt(5.0) - 1.0) / 2.0
 
 #: Offset (m) of camera-ray origins off the surface, along the sensor-facing normal.
 _SURFACE_EPS = 2e-5
+#: Outcome codes of a ray (internal): point kept or the first filter that rejected it.
+_KEPT, _MISS, _OCCLUDER, _INCIDENCE, _BAND, _CAMERA = range(6)
+_N_CODES = 6
 #: Frames with fewer rays than this are not split over threads (overhead dominates).
 _MIN_RAYS_PER_THREAD = 2048
 
@@ -233,6 +236,7 @@ class LaserScanner:
                  camera_axis: str = 'x', check_cameras: bool = True,
                  measure_occluders: bool = False,
                  n_threads: Optional[int] = None) -> None:
+        """Validate the parameters and build the Embree scene (see the class docstring)."""
         self.standoff = _scanner_param(scanner, 'standoff')
         self.standoff_min = _scanner_param(scanner, 'standoff_min')
         self.standoff_max = _scanner_param(scanner, 'standoff_max')
@@ -299,8 +303,11 @@ class LaserScanner:
             vertices, faces = _mesh_arrays(m, 'mesh' if k == 0 else f'occluders[{k - 1}]')
             self._geometries.append(TriangleMesh(self._scene, vertices, faces))
             self.n_triangles += len(faces)
+        # embreex commits (builds the BVH) lazily on the first query: do it now, so that
+        # frame timings never include the build
+        probe = np.zeros((1, 3), dtype=np.float32)
+        self._scene.run(probe, np.array([[0.0, 0.0, 1.0]], dtype=np.float32))
         self._pool: Optional[ThreadPoolExecutor] = None
-        self._origin_buffers: Dict[int, np.ndarray] = {}
 
     # ------------------------------------------------------------------ rates
     @property
@@ -398,7 +405,7 @@ class LaserScanner:
     # ------------------------------------------------------------------ casting
     def cast(self, origins: np.ndarray, directions: np.ndarray,
              tfar: Optional[np.ndarray] = None) -> Dict[str, np.ndarray]:
-        """Raw Embree closest-hit cast (one call, current thread, no filtering).
+        """Cast rays with one raw Embree closest-hit query (current thread, no filtering).
 
         :param origins: ``(N, 3)`` ray origins (m, workpiece frame).
         :param directions: ``(N, 3)`` ray directions (workpiece frame; unit length makes
@@ -422,15 +429,6 @@ class LaserScanner:
             raise LaserError(f'tfar must be (N,) = ({o.shape[0]},), got {t.shape}')
         return self._scene.run(o, d, dists=t, output=1)
 
-    def _origins(self, n: int, origin: np.ndarray, slot: int) -> np.ndarray:
-        buf = self._origin_buffers.get(slot)
-        if buf is None or buf.shape[0] < n:
-            buf = np.empty((max(n, 1024), 3), dtype=np.float32)
-            self._origin_buffers[slot] = buf
-        view = buf[:n]
-        view[:] = origin
-        return view
-
     # ------------------------------------------------------------------ frames
     def scan_frame(self, T_ws: np.ndarray, n_points: Optional[int] = None,
                    rng: Optional[np.random.Generator] = None, *, noise: bool = True,
@@ -451,87 +449,141 @@ class LaserScanner:
         :raises LaserError: on a malformed pose or ray count.
         """
         T = np.asarray(T_ws, dtype=np.float64)
-        if T.shape != (4, 4) or not np.all(np.isfinite(T)):
-            raise LaserError(f'T_ws must be a finite (4, 4) transform, got shape {T.shape}')
-        R = T[:3, :3]
-        if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) <= 0.0:
-            raise LaserError('T_ws rotation must be proper orthonormal')
+        if T.shape != (4, 4):
+            raise LaserError(f'T_ws must be a (4, 4) transform, got shape {T.shape}')
+        phases = None if phase is None else [phase]
+        return self.scan_frames(T[None], n_points, rng, noise=noise, phases=phases,
+                                with_normals=with_normals)[0]
+
+    def scan_frames(self, T_ws: np.ndarray, n_points: Optional[int] = None,
+                    rng: Optional[np.random.Generator] = None, *, noise: bool = True,
+                    phases: Optional[Sequence[float]] = None,
+                    with_normals: bool = False) -> List[ScanFrame]:
+        """Measure ``K`` consecutive frames in one batched pipeline.
+
+        Equivalent to ``K`` calls of :meth:`scan_frame` (same pattern sequence), but all
+        ``K * N`` rays go through one Embree call per worker thread and the per-call
+        Python overhead is paid once, which is what a simulator running faster than real
+        time should use.
+
+        :param T_ws: ``(K, 4, 4)`` scanner poses in the workpiece frame (m).
+        :param n_points: rays per frame (default :attr:`frame_points`).
+        :param rng: random generator for pattern jitter and noise.
+        :param noise: add Gaussian range noise of ``sigma = accuracy`` along the rays.
+        :param phases: ``K`` line phases; default: the scanner's golden-ratio sequence.
+        :param with_normals: also return the unit normals.
+        :returns: ``K`` :class:`ScanFrame` objects, in pose order.
+        :raises LaserError: on malformed poses, ray count or phases.
+        """
+        T = np.asarray(T_ws, dtype=np.float64)
+        if T.ndim != 3 or T.shape[1:] != (4, 4) or not np.all(np.isfinite(T)):
+            raise LaserError(f'T_ws must be finite (K, 4, 4) transforms, got shape {T.shape}')
+        k_frames = T.shape[0]
+        R = T[:, :3, :3]
+        ortho = np.einsum('kji,kjl->kil', R, R)
+        if not np.allclose(ortho, np.eye(3), atol=1e-6) or np.any(np.linalg.det(R) <= 0.0):
+            raise LaserError('T_ws rotations must be proper orthonormal')
         n = self.frame_points if n_points is None else n_points
         rng = np.random.default_rng() if rng is None else rng
-        if phase is None:
-            phase = (self._frame_index * GOLDEN_STEP) % 1.0
-        self._frame_index += 1
-        rays = self.rays_for_frame(n, rng, phase)
-        n = rays.directions.shape[0]
-        eps = rng.standard_normal(n, dtype=np.float32) if noise and self.accuracy > 0 \
-            else None
-        origin = T[:3, 3]
-        cams_w = self.cameras_s @ R.T + origin                      # (2, 3)
+        if phases is None:
+            phases = (np.arange(self._frame_index, self._frame_index + k_frames)
+                      * GOLDEN_STEP) % 1.0
+        elif len(phases) != k_frames:
+            raise LaserError(f'need one phase per pose ({k_frames}), got {len(phases)}')
+        self._frame_index += k_frames
+        frame_rays = [self.rays_for_frame(n, rng, float(ph)) for ph in phases]
+        n = frame_rays[0].directions.shape[0] if k_frames else 0
+        total = n * k_frames
+        if total == 0:
+            empty3 = np.zeros((0, 3), dtype=np.float32)
+            return [ScanFrame(empty3, np.zeros(0, np.float32), np.zeros(0, np.uint16),
+                              empty3 if with_normals else None, n, 0,
+                              RejectCounts(miss=n)) for _ in range(k_frames)]
+        ds = np.empty((total, 3), dtype=np.float32)
+        dw = np.empty((total, 3), dtype=np.float32)
+        line = np.empty(total, dtype=np.uint16)
         R32 = R.astype(np.float32)
-        n_chunks = max(1, min(self.n_threads, n // _MIN_RAYS_PER_THREAD))
-        bounds = np.linspace(0, n, n_chunks + 1).astype(int)
-        args = [(rays.directions[a:b], rays.line[a:b], None if eps is None else eps[a:b],
-                 R32, origin, cams_w, with_normals, slot)
-                for slot, (a, b) in enumerate(zip(bounds[:-1], bounds[1:]))]
+        for k, fr in enumerate(frame_rays):
+            ds[k * n:(k + 1) * n] = fr.directions
+            np.matmul(fr.directions, R32[k].T, out=dw[k * n:(k + 1) * n])
+            line[k * n:(k + 1) * n] = fr.line
+        origins = T[:, :3, 3]
+        orig = np.repeat(origins.astype(np.float32), n, axis=0)
+        cams = np.einsum('kij,cj->kci', R, self.cameras_s) + origins[:, None, :]   # (K, 2, 3)
+        eps = rng.standard_normal(total, dtype=np.float32) \
+            if noise and self.accuracy > 0 else None
+        codes = np.empty(total, dtype=np.int8)
+        n_chunks = max(1, min(self.n_threads, total // _MIN_RAYS_PER_THREAD))
+        bounds = np.linspace(0, total, n_chunks + 1).astype(int)
+        args = [(a, b, ds, dw, orig, eps, n, cams.astype(np.float32), codes, with_normals)
+                for a, b in zip(bounds[:-1], bounds[1:])]
         if n_chunks == 1:
             parts = [self._process(*args[0])]
         else:
             if self._pool is None:
-                self._pool = ThreadPoolExecutor(self.n_threads,
-                                                thread_name_prefix='laser')
+                self._pool = ThreadPoolExecutor(self.n_threads, thread_name_prefix='laser')
             parts = list(self._pool.map(lambda a: self._process(*a), args))
-        rejects = RejectCounts()
-        hit_count = 0
-        for p in parts:
-            rejects.add(p[5])
-            hit_count += p[4]
         if len(parts) == 1:
-            pts, inten, line, nrm = parts[0][:4]
+            idx, pts, inten, nrm = parts[0]
         else:
-            pts = np.concatenate([p[0] for p in parts])
-            inten = np.concatenate([p[1] for p in parts])
-            line = np.concatenate([p[2] for p in parts])
+            idx = np.concatenate([p[0] for p in parts])
+            pts = np.concatenate([p[1] for p in parts])
+            inten = np.concatenate([p[2] for p in parts])
             nrm = np.concatenate([p[3] for p in parts]) if with_normals else None
-        return ScanFrame(points=pts, intensity=inten, line=line, normals=nrm,
-                         ray_count=n, hit_count=hit_count, rejects=rejects)
+        ring = np.take(line, idx)
+        frame_of_point = idx // n
+        cuts = np.searchsorted(frame_of_point, np.arange(k_frames + 1))
+        frame_of_ray = np.arange(total) // n
+        stats = np.bincount(codes.astype(np.intp) + _N_CODES * frame_of_ray,
+                            minlength=_N_CODES * k_frames).reshape(k_frames, _N_CODES)
+        frames = []
+        for k in range(k_frames):
+            a, b = cuts[k], cuts[k + 1]
+            st = stats[k]
+            rej = RejectCounts(miss=int(st[_MISS]), occluder=int(st[_OCCLUDER]),
+                               incidence=int(st[_INCIDENCE]), band=int(st[_BAND]),
+                               camera=int(st[_CAMERA]))
+            frames.append(ScanFrame(points=pts[a:b], intensity=inten[a:b], line=ring[a:b],
+                                    normals=nrm[a:b] if with_normals else None,
+                                    ray_count=n, hit_count=n - rej.miss, rejects=rej))
+        return frames
 
-    def _process(self, ds: np.ndarray, line: np.ndarray, eps: Optional[np.ndarray],
-                 R32: np.ndarray, origin: np.ndarray, cams_w: np.ndarray,
-                 with_normals: bool, slot: int
-                 ) -> Tuple[np.ndarray, np.ndarray, np.ndarray, Optional[np.ndarray], int,
-                            RejectCounts]:
-        """Cast and filter one chunk of a frame (runs in a worker thread).
+    def _process(self, a: int, b: int, ds_all: np.ndarray, dw_all: np.ndarray,
+                 orig_all: np.ndarray, eps_all: Optional[np.ndarray], n_frame: int,
+                 cams: np.ndarray, codes_all: np.ndarray, with_normals: bool
+                 ) -> Tuple[np.ndarray, np.ndarray, np.ndarray, Optional[np.ndarray]]:
+        """Cast and filter rays ``[a, b)`` of a batch (runs in a worker thread).
 
         Masks are combined over the whole chunk and the survivors gathered once; dot
         products are written out per component (cheaper than ``einsum`` at this size).
+        Writes each ray's outcome code into ``codes_all[a:b]``.
+
+        :returns: global ray indices of the points, ``(M, 3)`` points, ``(M,)``
+            intensity, ``(M, 3)`` normals or ``None``.
         """
-        n = ds.shape[0]
-        rej = RejectCounts()
+        ds, dw, orig = ds_all[a:b], dw_all[a:b], orig_all[a:b]
+        eps = None if eps_all is None else eps_all[a:b]
+        codes = codes_all[a:b]
         dz = ds[:, 2]
-        dw = ds @ R32.T                                              # (n, 3) float32
-        orig = self._origins(n, origin, slot)
         res = self._scene.run(orig, dw, dists=np.float32(self.standoff_max) / dz, output=1)
         geom = res['geomID']
         tfar = res['tfar']
         ng = res['Ng']
         hit = geom >= 0
-        hit_count = int(np.count_nonzero(hit))
-        rej.miss = n - hit_count
+        codes[:] = _MISS
         keep = hit if self.measure_occluders else geom == 0
-        n_keep = int(np.count_nonzero(keep))
-        rej.occluder = hit_count - n_keep
+        codes[keep] = _INCIDENCE
+        codes[hit & ~keep] = _OCCLUDER
         with np.errstate(all='ignore'):      # Ng and tfar of missed rays are undefined
             dot = dw[:, 0] * ng[:, 0] + dw[:, 1] * ng[:, 1] + dw[:, 2] * ng[:, 2]
             nn2 = ng[:, 0] * ng[:, 0] + ng[:, 1] * ng[:, 1] + ng[:, 2] * ng[:, 2]
             keep &= dot * dot >= np.float32(self._cos_max_inc ** 2) * nn2
-            n_inc = int(np.count_nonzero(keep))
-            rej.incidence = n_keep - n_inc
+            codes[keep] = _BAND
             tn = tfar + np.float32(self.accuracy) * eps if eps is not None else tfar
             zn = tn * dz
             keep &= zn >= np.float32(self.standoff_min)
             keep &= zn <= np.float32(self.standoff_max)
         idx = np.flatnonzero(keep)
-        rej.band = n_inc - idx.shape[0]
         d = np.take(dw, idx, axis=0)
         dot = np.take(dot, idx)
         inv_len = 1.0 / np.sqrt(np.take(nn2, idx))
@@ -540,13 +592,19 @@ class LaserScanner:
         nrm = np.take(ng, idx, axis=0)
         nrm *= (np.copysign(inv_len, dot) * np.float32(-1.0))[:, None]
         tn = np.take(tn, idx)
-        o32 = orig[0]
+        o = np.take(orig, idx, axis=0)
         if self.check_cameras and idx.shape[0] > 0:
+            codes[idx] = _CAMERA
             t = np.take(tfar, idx)
-            start = o32 + d * t[:, None]                             # exact hit points
+            start = d * t[:, None]
+            start += o                                              # exact hit points
             start += nrm * np.float32(_SURFACE_EPS)
             m = start.shape[0]
-            vec = cams_w.astype(np.float32)[:, None, :] - start[None, :, :]   # (2, m, 3)
+            if cams.shape[0] == 1:
+                cam = cams[0][:, None, :]                            # (2, 1, 3)
+            else:
+                cam = np.take(cams, (idx + a) // n_frame, axis=0).transpose(1, 0, 2)
+            vec = cam - start[None, :, :]                            # (2, m, 3)
             dist = np.sqrt(vec[..., 0] ** 2 + vec[..., 1] ** 2 + vec[..., 2] ** 2)
             vec /= dist[..., None]
             dist -= np.float32(_SURFACE_EPS)
@@ -563,8 +621,8 @@ class LaserScanner:
                 k = fi.shape[0]
                 starts = np.take(start, fi, axis=0)
                 starts = np.concatenate([starts, starts])
-                dirs = np.take(vec, fi, axis=1).reshape(2 * k, 3)
-                tmax = np.take(dist, fi, axis=1).reshape(2 * k)
+                dirs = np.ascontiguousarray(np.take(vec, fi, axis=1).reshape(2 * k, 3))
+                tmax = np.ascontiguousarray(np.take(dist, fi, axis=1).reshape(2 * k))
             if k > 0:
                 occ = self._scene.run(starts, dirs, dists=tmax, query='OCCLUDED')
                 visible = occ[:k] < 0
@@ -572,16 +630,16 @@ class LaserScanner:
                 sel = np.flatnonzero(visible) if fi is None else fi[visible]
             else:
                 sel = np.zeros(0, dtype=np.intp)
-            rej.camera = m - sel.shape[0]
             if sel.shape[0] < m:
-                idx, d, cos_i, tn, nrm = (np.take(a, sel, axis=0)
-                                          for a in (idx, d, cos_i, tn, nrm))
+                idx, d, cos_i, tn, nrm, o = (np.take(x, sel, axis=0)
+                                             for x in (idx, d, cos_i, tn, nrm, o))
+        codes[idx] = _KEPT
         pts = d * tn[:, None]
-        pts += o32
+        pts += o
         rr = np.float32(self.standoff) / tn
         inten = cos_i * rr * rr
-        return (pts, inten.astype(np.float32, copy=False), np.take(line, idx),
-                nrm if with_normals else None, hit_count, rej)
+        return (idx + a, pts, inten.astype(np.float32, copy=False),
+                nrm if with_normals else None)
 
     def close(self) -> None:
         """Stop the worker threads (the scanner stays usable; a new pool starts lazily)."""

@@ -32,32 +32,35 @@ from typing import Any, Optional, Sequence, Tuple
 import numpy as np
 
 from casescan_planner.core import transforms as tf
+from casescan_scanner_sim.core.robot_model import SCANNER_BODY_SIZE
 from casescan_scanner_sim.errors import TrackerError
 
 
 def default_targets() -> Tuple[np.ndarray, np.ndarray]:
-    """Reflective targets on a MetraSCAN-like scanner body, in the scanner frame.
+    """Reflective targets on the scanner body, in the scanner frame.
 
-    The body is modelled as a box 0.30 m (x, travel) x 0.16 m (y) x 0.12 m (z) whose front
-    face lies 0.02 m behind the laser origin (the scanner's TCP): ``x in [-0.15, 0.15]``,
-    ``y in [-0.08, 0.08]``, ``z in [-0.14, -0.02]``. Twelve targets: three on each side
-    face (``+y``, ``-y``), two on each end face (``+x``, ``-x``) and two on the back face
-    (``-z``), set back from the edges.
+    The body is the box of :data:`robot_model.SCANNER_BODY_SIZE` (``sx x sy x sz``, m)
+    whose front face is centred on the optical origin: ``x in [-sx/2, sx/2]``,
+    ``y in [-sy/2, sy/2]``, ``z in [-sz, 0]``; the bracket to the flange leaves the centre
+    of the back face. Twelve targets, set back from the edges: three on each side face
+    (``+y``, ``-y``), two on each end face (``+x``, ``-x``) and two on the back face
+    (``-z``) beside the bracket.
 
     :returns: ``(positions (12, 3) m, normals (12, 3) unit)``, scanner frame.
     """
+    sx, sy, sz = (float(v) for v in SCANNER_BODY_SIZE)
     pts = []
     nrm = []
-    for sy in (1.0, -1.0):
-        for x in (-0.10, 0.0, 0.10):
-            pts.append([x, 0.08 * sy, -0.08])
-            nrm.append([0.0, sy, 0.0])
-    for sx in (1.0, -1.0):
-        for y in (-0.04, 0.04):
-            pts.append([0.15 * sx, y, -0.08])
-            nrm.append([sx, 0.0, 0.0])
-    for x in (-0.08, 0.08):
-        pts.append([x, 0.0, -0.14])
+    for sgn in (1.0, -1.0):
+        for x in (-sx / 3.0, 0.0, sx / 3.0):
+            pts.append([x, sgn * sy / 2.0, -sz / 2.0])
+            nrm.append([0.0, sgn, 0.0])
+    for sgn in (1.0, -1.0):
+        for y in (-sy / 4.0, sy / 4.0):
+            pts.append([sgn * sx / 2.0, y, -sz / 2.0])
+            nrm.append([sgn, 0.0, 0.0])
+    for x in (-sx / 3.0, sx / 3.0):
+        pts.append([x, 0.0, -sz])
         nrm.append([0.0, 0.0, -1.0])
     return np.array(pts, dtype=float), np.array(nrm, dtype=float)
 

@@ -1,0 +1,496 @@
+"""The scan session report: read a bag (rosbags only), measure coverage and wall thickness.
+
+Two entry points:
+
+- :func:`build_report` works from arrays (measured points, a design casing, optional plan and
+  status data), so that tests and other tools can feed it directly;
+- :func:`report_from_bag` reads a session bag (recovering it first if the recorder was killed),
+  builds the report and writes it: ``summary.json``, ``report.md``, PNG figures and the merged
+  point cloud ``points.ply``.
+
+Topics are matched by name relative to the session namespace: ``points`` matches ``points``
+and ``/casescan/points``.
+"""
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Optional, Sequence
+
+import numpy as np
+
+from ..errors import BagError, ReportError
+from . import figures
+from .bag import ensure_readable
+from .cloud import cloud_fields, cloud_problem
+from .coverage import INNER, OUTER, STRAY, WallCoverage, classify_points, wall_coverage
+from .design import DesignCasing, casing_from_geometry
+from .thickness import ThicknessMap, wall_thickness
+
+KIND_SCAN = 0
+KIND_ADJUST = 1
+
+
+@dataclass
+class PlanInfo:
+    """What the report uses of a ``casescan_msgs/ScanPlan`` (SI units, workpiece frame).
+
+    :ivar positions: (P, 3) scanner positions, m.
+    :ivar ring_index: (P,) ring of each pose.
+    :ivar segment_kinds: (P,) ScanPlan.KIND_* of the motion into each pose.
+    :ivar trigger: (P,) scanner triggered on that motion.
+    """
+
+    method: str
+    casing: dict[str, Any]
+    positions: np.ndarray
+    ring_index: np.ndarray
+    segment_kinds: np.ndarray
+    trigger: np.ndarray
+    rings: list[dict[str, Any]]
+    scan_length: float
+    rise_length: float
+    path_length: float
+    posture_count: int
+    estimated_duration: float
+    speed: float
+    adjust_time: float
+
+
+@dataclass
+class SessionData:
+    """Everything read from a session bag.
+
+    :ivar points: (N, 3) merged measured points, workpiece frame, m.
+    :ivar intensity: (N,) or None.
+    :ivar status: sim/status messages as dicts (last one last).
+    :ivar io_events: io/events messages as dicts.
+    :ivar topic_counts: messages per topic in the bag.
+    :ivar clouds: PointCloud2 messages; ``malformed_clouds`` of them were skipped.
+    :ivar clock_span: last minus first /clock time, s (0 without /clock).
+    :ivar bag_duration: receive time span of the bag, s.
+    :ivar recovered: the bag was not closed and had to be recovered.
+    """
+
+    points: np.ndarray
+    intensity: Optional[np.ndarray]
+    plan: Optional[PlanInfo]
+    status: list[dict[str, Any]] = field(default_factory=list)
+    io_events: list[dict[str, Any]] = field(default_factory=list)
+    topic_counts: dict[str, int] = field(default_factory=dict)
+    clouds: int = 0
+    malformed_clouds: int = 0
+    malformed_reasons: list[str] = field(default_factory=list)
+    clock_span: float = 0.0
+    bag_duration: float = 0.0
+    recovered: bool = False
+    recovery_lost_bytes: int = 0
+
+
+def _topic_is(topic: str, name: str) -> bool:
+    return topic == name or topic.endswith('/' + name.lstrip('/'))
+
+
+def _plan_from_msg(msg: Any) -> PlanInfo:
+    c = msg.casing
+    positions = np.array([[p.position.x, p.position.y, p.position.z] for p in msg.poses],
+                         dtype=float).reshape(-1, 3)
+    rings = [{'index': int(r.index), 'surface': 'inner' if int(r.surface) == 1 else 'outer',
+              'height': float(r.height), 'radius': float(r.radius),
+              'path_radius': float(r.path_radius),
+              'deflection_angle': float(r.deflection_angle), 'postures': int(r.postures),
+              'scan_length': float(r.scan_length), 'rise_length': float(r.rise_length)}
+             for r in msg.rings]
+    n = len(positions)
+
+    def arr(values: Any, dtype: Any, default: Any) -> np.ndarray:
+        a = np.asarray(values, dtype=dtype).reshape(-1)
+        return a if len(a) == n else np.full(n, default, dtype=dtype)
+
+    return PlanInfo(
+        method=str(msg.method),
+        casing={'bottom_radius': float(c.bottom_radius), 'height': float(c.height),
+                'cone_angle': float(c.cone_angle), 'wall_thickness': float(c.wall_thickness),
+                'with_features': bool(c.with_features), 'mesh_file': str(c.mesh_file),
+                'frame_id': str(c.frame_id)},
+        positions=positions, ring_index=arr(msg.ring_index, np.int64, 0),
+        segment_kinds=arr(msg.segment_kinds, np.int64, KIND_SCAN),
+        trigger=arr(msg.trigger, bool, False), rings=rings,
+        scan_length=float(msg.scan_length), rise_length=float(msg.rise_length),
+        path_length=float(msg.path_length), posture_count=int(msg.posture_count),
+        estimated_duration=float(msg.estimated_duration), speed=float(msg.speed),
+        adjust_time=float(msg.adjust_time))
+
+
+def _stamp(t: Any) -> float:
+    return float(t.sec) + 1e-9 * float(t.nanosec)
+
+
+def load_session(bag_dir: Path) -> SessionData:
+    """Read a session bag: plan, merged points, status, I/O events, clock, counts.
+
+    A bag left without ``metadata.yaml`` by a killed recorder is recovered first.
+
+    :param bag_dir: rosbag2 directory.
+    :raises BagError: when the directory is not a readable bag.
+    """
+    from rosbags.highlevel import AnyReader
+
+    bag_dir = Path(bag_dir)
+    recovery = ensure_readable(bag_dir)
+    chunks: list[np.ndarray] = []
+    intens: list[np.ndarray] = []
+    data = SessionData(points=np.zeros((0, 3)), intensity=None, plan=None)
+    clock_first: Optional[float] = None
+    clock_last: Optional[float] = None
+    try:
+        reader = AnyReader([bag_dir])
+        reader.open()
+    except Exception as exc:
+        raise BagError(f'cannot read bag {bag_dir}: {exc}') from exc
+    try:
+        data.topic_counts = {c.topic: c.msgcount for c in reader.connections}
+        data.bag_duration = reader.duration * 1e-9 if reader.message_count else 0.0
+        for conn, _stamp_ns, raw in reader.messages():
+            topic = conn.topic
+            try:
+                msg = reader.deserialize(raw, conn.msgtype)
+            except Exception as exc:  # a message that does not decode is skipped, counted
+                if _topic_is(topic, 'points'):
+                    data.malformed_clouds += 1
+                    data.malformed_reasons.append(f'does not decode: {exc}')
+                continue
+            if _topic_is(topic, 'points') and conn.msgtype == 'sensor_msgs/msg/PointCloud2':
+                data.clouds += 1
+                problem = cloud_problem(msg)
+                if problem:
+                    data.malformed_clouds += 1
+                    data.malformed_reasons.append(problem)
+                    continue
+                f = cloud_fields(msg, ('x', 'y', 'z', 'intensity'))
+                if not all(k in f for k in 'xyz'):
+                    data.malformed_clouds += 1
+                    data.malformed_reasons.append('no x, y, z fields')
+                    continue
+                chunks.append(np.column_stack([f['x'], f['y'], f['z']]))
+                if 'intensity' in f:
+                    intens.append(f['intensity'])
+            elif _topic_is(topic, 'scan_plan') and conn.msgtype == 'casescan_msgs/msg/ScanPlan':
+                data.plan = _plan_from_msg(msg)
+            elif _topic_is(topic, 'sim/status'):
+                data.status.append({
+                    'state': int(msg.state), 'pose_index': int(msg.pose_index),
+                    'pose_count': int(msg.pose_count), 'sim_time': float(msg.sim_time),
+                    'points': int(msg.points), 'tracking_losses': int(msg.tracking_losses),
+                    'collisions': int(msg.collisions), 'unreachable': int(msg.unreachable),
+                    'progress': float(msg.progress), 'message': str(msg.message)})
+            elif _topic_is(topic, 'io/events'):
+                data.io_events.append({
+                    'sequence': int(msg.sequence), 'from': str(msg.from_name),
+                    'to': str(msg.to_name), 'cause': str(msg.cause), 'fault': int(msg.fault),
+                    'stamp': _stamp(msg.header.stamp)})
+            elif topic == '/clock' or _topic_is(topic, 'clock'):
+                t = _stamp(msg.clock)
+                clock_first = t if clock_first is None else clock_first
+                clock_last = t
+    finally:
+        reader.close()
+    if chunks:
+        data.points = np.concatenate(chunks).astype(float)
+        if len(intens) == len(chunks):
+            data.intensity = np.concatenate(intens).astype(np.float32)
+    if clock_first is not None and clock_last is not None:
+        data.clock_span = clock_last - clock_first
+    if recovery is not None:
+        data.recovered = True
+        data.recovery_lost_bytes = recovery.lost_bytes
+    return data
+
+
+@dataclass
+class SessionReport:
+    """The computed report.
+
+    :ivar walls: coverage per wall (``'outer'``, ``'inner'``).
+    :ivar thickness: thickness map, or None when one wall has no points.
+    :ivar summary: JSON-ready summary of everything.
+    """
+
+    casing: DesignCasing
+    points: np.ndarray
+    labels: np.ndarray
+    walls: dict[str, WallCoverage]
+    thickness: Optional[ThicknessMap]
+    summary: dict[str, Any]
+    plan: Optional[PlanInfo] = None
+    intensity: Optional[np.ndarray] = None
+
+
+def build_report(points: np.ndarray, casing: DesignCasing, *, plan: Optional[PlanInfo] = None,
+                 status: Sequence[dict[str, Any]] = (), io_events: Sequence[dict] = (),
+                 spacing: float = 0.001, tolerance: float = 0.001, cell: float = 0.005,
+                 surfaces: Sequence[str] = ('outer', 'inner'),
+                 extra: Optional[dict[str, Any]] = None) -> SessionReport:
+    """Compute coverage, density, uncovered regions, wall thickness and timing from arrays.
+
+    :param points: (N, 3) measured points, workpiece frame, m.
+    :param casing: design casing.
+    :param plan: the plan (for path figure and planned time), optional.
+    :param status: sim/status records (see :func:`load_session`), optional.
+    :param io_events: io/events records, optional.
+    :param spacing: design sample spacing, m.
+    :param tolerance: coverage distance, m.
+    :param cell: map cell size for regions and thickness, m.
+    :param surfaces: walls to evaluate.
+    :param extra: more entries for the summary (e.g. bag facts).
+    :raises ReportError: for bad parameters.
+    """
+    for name, value in (('spacing', spacing), ('tolerance', tolerance), ('cell', cell)):
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            raise ReportError(f'{name} must be a finite number > 0 m, got {value!r}')
+    bad = [s for s in surfaces if s not in ('outer', 'inner')]
+    if bad or not surfaces:
+        raise ReportError(f"surfaces must be 'outer' and/or 'inner', got {list(surfaces)}")
+    t0 = time.perf_counter()
+    points = np.asarray(points, dtype=float).reshape(-1, 3)
+    points = points[np.all(np.isfinite(points), axis=1)]
+    labels = classify_points(points, casing)
+    walls: dict[str, WallCoverage] = {}
+    for surface in surfaces:
+        lab = OUTER if surface == 'outer' else INNER
+        walls[surface] = wall_coverage(points[labels == lab], casing, surface, spacing,
+                                       tolerance, cell)
+    outer_pts, inner_pts = points[labels == OUTER], points[labels == INNER]
+    tmap = wall_thickness(outer_pts, inner_pts, casing, cell) \
+        if len(outer_pts) and len(inner_pts) else None
+    last = status[-1] if status else {}
+    timing = {
+        'planned_s': plan.estimated_duration if plan else None,
+        'simulated_s': max((s['sim_time'] for s in status), default=None),
+    }
+    if timing['planned_s'] and timing['simulated_s']:
+        timing['simulated_over_planned'] = timing['simulated_s'] / timing['planned_s']
+    summary: dict[str, Any] = {
+        'parameters': {'spacing_m': spacing, 'tolerance_m': tolerance, 'cell_m': cell},
+        'casing': {'height_m': casing.height, 'cone_angle_rad': casing.cone_angle,
+                   'bottom_outer_radius_m': float(casing.outer_radius(0.0)),
+                   'model': type(casing).__name__},
+        'points': {'total': int(len(points)), 'outer': int(len(outer_pts)),
+                   'inner': int(len(inner_pts)), 'stray': int((labels == STRAY).sum())},
+        'coverage': {s: w.summary() for s, w in walls.items()},
+        'thickness': tmap.summary() if tmap is not None else None,
+        'timing': timing,
+        'simulation': {k: last.get(k) for k in ('tracking_losses', 'collisions', 'unreachable',
+                                                'state', 'message', 'pose_index',
+                                                'pose_count')},
+        'io': {'transitions': len(io_events),
+               'faults': sum(1 for e in io_events if e.get('fault'))},
+    }
+    if plan is not None:
+        summary['plan'] = {
+            'method': plan.method, 'rings': len(plan.rings), 'poses': int(len(plan.positions)),
+            'postures': plan.posture_count, 'scan_length_m': plan.scan_length,
+            'rise_length_m': plan.rise_length, 'path_length_m': plan.path_length,
+            'estimated_duration_s': plan.estimated_duration, 'ring_list': plan.rings}
+    if extra:
+        summary.update(extra)
+    summary['compute_time_s'] = time.perf_counter() - t0
+    return SessionReport(casing=casing, points=points, labels=labels, walls=walls,
+                         thickness=tmap, summary=summary, plan=plan)
+
+
+def write_ply(path: Path, points: np.ndarray, intensity: Optional[np.ndarray] = None) -> Path:
+    """Write a binary little-endian PLY point cloud (x, y, z float32 [, intensity float32]).
+
+    :returns: ``path``.
+    """
+    points = np.asarray(points, dtype=np.float32).reshape(-1, 3)
+    names = ['x', 'y', 'z']
+    cols = [points[:, 0], points[:, 1], points[:, 2]]
+    if intensity is not None and len(intensity) == len(points):
+        names.append('intensity')
+        cols.append(np.asarray(intensity, dtype=np.float32))
+    rec = np.empty(len(points), dtype=[(n, '<f4') for n in names])
+    for n, c in zip(names, cols):
+        rec[n] = c
+    header = ('ply\nformat binary_little_endian 1.0\ncomment casescan merged point cloud, '
+              f'workpiece frame, m\nelement vertex {len(points)}\n'
+              + ''.join(f'property float {n}\n' for n in names) + 'end_header\n')
+    with open(path, 'wb') as out:
+        out.write(header.encode('ascii'))
+        out.write(rec.tobytes())
+    return Path(path)
+
+
+def _fmt(value: Any, scale: float = 1.0, digits: int = 2, unit: str = '') -> str:
+    if value is None:
+        return 'n/a'
+    return f'{value * scale:.{digits}f}{unit}'
+
+
+def summary_rows(summary: dict[str, Any]) -> list[tuple[str, str]]:
+    """Return the session summary table as (quantity, value) rows."""
+    plan = summary.get('plan') or {}
+    cov = summary.get('coverage', {})
+    th = (summary.get('thickness') or {}).get('off_feature_edges') or {}
+    sim = summary.get('simulation', {})
+    timing = summary.get('timing', {})
+    rows = [
+        ('rings', str(plan.get('rings', 'n/a'))),
+        ('postures', str(plan.get('postures', 'n/a'))),
+        ('path length', _fmt(plan.get('path_length_m'), 1, 3, ' m')),
+        ('planned time', _fmt(timing.get('planned_s'), 1, 1, ' s')),
+        ('simulated time', _fmt(timing.get('simulated_s'), 1, 1, ' s')),
+        ('points', str(summary.get('points', {}).get('total', 0))),
+    ]
+    for s in ('outer', 'inner'):
+        if s in cov:
+            rows.append((f'reconstruction rate {s}',
+                         _fmt(cov[s]['reconstruction_rate'], 100, 2, ' %')))
+    rows += [
+        ('thickness error mean / p95 / max', ' / '.join(
+            _fmt(th.get(k), 1e6, 1, ' µm') for k in ('mean_m', 'p95_abs_m', 'max_abs_m'))),
+        ('tracking losses', str(sim.get('tracking_losses', 'n/a'))),
+        ('collisions', str(sim.get('collisions', 'n/a'))),
+    ]
+    return rows
+
+
+def markdown(summary: dict[str, Any], figure_names: Sequence[str]) -> str:
+    """Return the Markdown report text."""
+    lines = ['# casescan scan session report', '']
+    if summary.get('bag'):
+        lines += [f"Bag: `{summary['bag'].get('path')}`", '']
+    lines += ['| quantity | value |', '|---|---|']
+    lines += [f'| {k} | {v} |' for k, v in summary_rows(summary)]
+    p = summary['parameters']
+    lines += ['', '## Coverage', '',
+              f"Fraction of the design surface sampled every {p['spacing_m'] * 1e3:g} mm that "
+              f"has a measured point within {p['tolerance_m'] * 1e3:g} mm.", '',
+              '| wall | rate | samples | points | density [pts/cm²] | uncovered regions |',
+              '|---|---|---|---|---|---|']
+    for s, c in summary['coverage'].items():
+        lines.append(f"| {s} | {100 * c['reconstruction_rate']:.3f} % | {c['samples']} | "
+                     f"{c['points']} | {c['density_points_per_cm2']:.1f} | "
+                     f"{c['uncovered_regions']} |")
+    for s, c in summary['coverage'].items():
+        if c['largest_uncovered_regions']:
+            lines += ['', f'Largest uncovered regions, {s} wall:', '',
+                      '| area [cm²] | θ from [°] | θ to [°] | z from [m] | z to [m] |',
+                      '|---|---|---|---|---|']
+            for r in c['largest_uncovered_regions']:
+                lines.append(f"| {r['area_m2'] * 1e4:.2f} | {r['theta_start_deg']:.1f} | "
+                             f"{r['theta_end_deg']:.1f} | {r['z_min_m']:.3f} | "
+                             f"{r['z_max_m']:.3f} |")
+    th = summary.get('thickness')
+    lines += ['', '## Wall thickness', '']
+    if th:
+        lines += [f"Cells of {th['cell_size_deg']:.2f}° × {th['cell_size_z_m'] * 1e3:.1f} mm "
+                  f"with both walls measured: {th['cells_with_both_walls']}.", '',
+                  '| cells | n | mean [µm] | std [µm] | p95 abs [µm] | max abs [µm] |',
+                  '|---|---|---|---|---|---|']
+        for key, label in (('all_cells', 'all'), ('off_feature_edges', 'off feature edges')):
+            st = th[key]
+            lines.append(f"| {label} | {st['cells']} | {_fmt(st['mean_m'], 1e6, 2)} | "
+                         f"{_fmt(st['std_m'], 1e6, 2)} | {_fmt(st['p95_abs_m'], 1e6, 2)} | "
+                         f"{_fmt(st['max_abs_m'], 1e6, 2)} |")
+    else:
+        lines.append('Not computed: the outer or the inner wall has no points.')
+    t = summary['timing']
+    lines += ['', '## Time', '', f"Planned (Eq. 18): {_fmt(t.get('planned_s'), 1, 2, ' s')}; "
+              f"simulated: {_fmt(t.get('simulated_s'), 1, 2, ' s')}."]
+    if summary.get('bag'):
+        b = summary['bag']
+        lines += ['', '## Bag', '', '| topic | messages |', '|---|---|']
+        lines += [f'| {k} | {v} |' for k, v in sorted(b.get('topic_counts', {}).items())]
+        if b.get('malformed_clouds'):
+            lines += ['', f"Malformed point clouds skipped: {b['malformed_clouds']}."]
+        if b.get('recovered'):
+            lines += ['', 'The bag was not closed (recorder killed) and was recovered; '
+                      f"{b.get('recovery_lost_bytes', 0)} bytes after the last flushed chunk "
+                      'were lost.']
+    lines += ['', '## Figures', ''] + [f'![{n}]({n})' for n in figure_names]
+    return '\n'.join(lines) + '\n'
+
+
+def write_report(report: SessionReport, out_dir: Path, ply: bool = True) -> dict[str, Path]:
+    """Write summary JSON, Markdown, figures and (optionally) the PLY cloud into ``out_dir``.
+
+    :returns: name -> path of every file written.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    files: dict[str, Path] = {}
+    t0 = time.perf_counter()
+    if report.plan is not None and len(report.plan.positions):
+        files['path_3d'] = figures.path_figure(out / 'path_3d.png', report.plan.positions,
+                                               report.plan.ring_index, report.plan.trigger,
+                                               report.casing)
+    if report.walls:
+        files['coverage'] = figures.coverage_figure(out / 'coverage.png',
+                                                    list(report.walls.values()))
+    if report.thickness is not None:
+        files['thickness'] = figures.thickness_figure(out / 'thickness.png', report.thickness)
+        files['thickness_deviation'] = figures.deviation_figure(
+            out / 'thickness_deviation.png', report.thickness)
+    if ply:
+        files['ply'] = write_ply(out / 'points.ply', report.points, report.intensity)
+    report.summary['write_time_s'] = time.perf_counter() - t0
+    report.summary['files'] = {k: v.name for k, v in files.items()}
+    md = out / 'report.md'
+    md.write_text(markdown(report.summary, [p.name for k, p in files.items() if k != 'ply']))
+    files['markdown'] = md
+    js = out / 'summary.json'
+    js.write_text(json.dumps(report.summary, indent=2, default=float))
+    files['summary'] = js
+    return files
+
+
+def casing_of_plan(plan: Optional[PlanInfo]) -> DesignCasing:
+    """Design casing described by a plan's CasingGeometry.
+
+    :raises ReportError: when there is no plan or its geometry is impossible.
+    """
+    if plan is None:
+        raise ReportError('the bag holds no scan_plan message: the casing geometry is unknown')
+    c = plan.casing
+    return casing_from_geometry(c['bottom_radius'], c['height'], c['cone_angle'],
+                                c['wall_thickness'], c['with_features'], c['mesh_file'])
+
+
+def report_from_bag(bag_dir: Path, out_dir: Optional[Path] = None, *, spacing: float = 0.001,
+                    tolerance: float = 0.001, cell: float = 0.005, ply: bool = True,
+                    casing: Optional[DesignCasing] = None) -> tuple[SessionReport,
+                                                                    dict[str, Path]]:
+    """Read a session bag, compute the report and write it.
+
+    :param bag_dir: rosbag2 directory.
+    :param out_dir: where to write (default ``<bag_dir>/../report``).
+    :param casing: design casing (default: from the bag's plan).
+    :returns: the report and the files written.
+    :raises BagError: when the bag cannot be read.
+    :raises ReportError: when the report cannot be computed (no plan and no casing given).
+    """
+    bag_dir = Path(bag_dir)
+    t0 = time.perf_counter()
+    data = load_session(bag_dir)
+    read_s = time.perf_counter() - t0
+    if casing is None:
+        casing = casing_of_plan(data.plan)
+    surfaces = ('outer', 'inner')
+    extra = {'bag': {'path': str(bag_dir), 'topic_counts': data.topic_counts,
+                     'clouds': data.clouds, 'malformed_clouds': data.malformed_clouds,
+                     'malformed_reasons': data.malformed_reasons[:20],
+                     'recovered': data.recovered,
+                     'recovery_lost_bytes': data.recovery_lost_bytes,
+                     'duration_s': data.bag_duration, 'clock_span_s': data.clock_span,
+                     'read_time_s': read_s}}
+    report = build_report(data.points, casing, plan=data.plan, status=data.status,
+                          io_events=data.io_events, spacing=spacing, tolerance=tolerance,
+                          cell=cell, surfaces=surfaces, extra=extra)
+    report.intensity = data.intensity
+    files = write_report(report, Path(out_dir) if out_dir else bag_dir.parent / 'report', ply)
+    return report, files

@@ -1,0 +1,112 @@
+"""Configuration of the session runner: ``config/session.yaml`` merged with command-line options.
+
+ROS-free: plain YAML and validation. See ``config/session.yaml`` for the keys.
+"""
+from __future__ import annotations
+
+import copy
+import math
+from pathlib import Path
+from typing import Any, Optional
+
+import yaml
+
+from ..errors import SessionError
+
+METHODS = ('paper', 'model', 'optimized')
+SURFACES = ('outer', 'inner', 'both')
+NODE_KEYS = ('planner', 'io', 'sim')
+
+
+def load_config(path: Path, overrides: Optional[dict[str, Any]] = None) -> dict[str, Any]:
+    """Read and validate the runner's YAML; apply ``overrides`` to its ``session`` section.
+
+    :param path: the YAML file.
+    :param overrides: session keys to replace (None values are ignored).
+    :returns: the whole configuration with a validated ``session`` section.
+    :raises SessionError: when the file is missing, not YAML, or a value is out of range.
+    """
+    try:
+        config = yaml.safe_load(Path(path).read_text())
+    except OSError as exc:
+        raise SessionError(f'cannot read session config {path}: {exc}') from exc
+    except yaml.YAMLError as exc:
+        raise SessionError(f'session config {path} is not valid YAML: {exc}') from exc
+    if not isinstance(config, dict) or not isinstance(config.get('session'), dict):
+        raise SessionError(f'session config {path} needs a top-level "session" mapping')
+    config = copy.deepcopy(config)
+    session = config['session']
+    for key, value in (overrides or {}).items():
+        if value is not None:
+            session[key] = value
+    validate(config)
+    return config
+
+
+def _number(session: dict, key: str, lo: float, hi: float) -> float:
+    value = session.get(key)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) \
+            or not math.isfinite(value) or not lo <= value <= hi:
+        raise SessionError(f'session.{key} must be a number in [{lo}, {hi}], got {value!r}')
+    return float(value)
+
+
+def validate(config: dict[str, Any]) -> None:
+    """Check every session value the runner uses.
+
+    :raises SessionError: naming the key, the value and what is allowed.
+    """
+    s = config['session']
+    casings = config.get('casings') or {}
+    if s.get('casing') not in casings:
+        raise SessionError(f"casing must be one of {sorted(casings)}, got {s.get('casing')!r}")
+    casing = casings[s['casing']]
+    for key in ('bottom_radius', 'height', 'cone_angle', 'wall_thickness'):
+        v = casing.get(key)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise SessionError(f'casings.{s["casing"]}.{key} must be a number, got {v!r}')
+    if s.get('method') not in METHODS:
+        raise SessionError(f"method must be one of {METHODS}, got {s.get('method')!r}")
+    if s.get('surfaces') not in SURFACES:
+        raise SessionError(f"surfaces must be one of {SURFACES}, got {s.get('surfaces')!r}")
+    _number(s, 'point_rate', 1.0, 480000.0)
+    _number(s, 'time_scale', 0.0, 1000.0)
+    _number(s, 'start_index', 0, 2**32 - 1)
+    for key in ('startup_timeout', 'plan_timeout', 'stop_timeout', 'drain_timeout'):
+        _number(s, key, 0.1, 86400.0)
+    _number(s, 'speed', 1e-4, 2.0)
+    _number(s, 'adjust_time', 0.0, 60.0)
+    nodes = s.get('nodes') or {}
+    missing = [k for k in NODE_KEYS if k not in nodes]
+    if missing:
+        raise SessionError(f'session.nodes lacks {missing}')
+    for key in NODE_KEYS:
+        for field in ('package', 'executable', 'name'):
+            if not isinstance(nodes[key].get(field), str) or not nodes[key][field]:
+                raise SessionError(f'session.nodes.{key}.{field} must be a non-empty string')
+    ns = s.get('namespace')
+    if not isinstance(ns, str) or not ns.startswith('/'):
+        raise SessionError(f'session.namespace must be an absolute name, got {ns!r}')
+
+
+def casing_parameters(config: dict[str, Any]) -> dict[str, Any]:
+    """Return the selected casing's CasingGeometry fields."""
+    c = config['casings'][config['session']['casing']]
+    return {'bottom_radius': float(c['bottom_radius']), 'height': float(c['height']),
+            'cone_angle': float(c['cone_angle']), 'wall_thickness': float(c['wall_thickness']),
+            'with_features': bool(c.get('with_features', False)),
+            'mesh_file': str(c.get('mesh_file', ''))}
+
+
+def progress_line(fraction: float, ring: int, rings: int, pose: int, poses: int, points: int,
+                  tracking: bool, width: int = 30) -> str:
+    """One line of the text progress bar.
+
+    :param fraction: progress 0..1 (clipped).
+    :returns: e.g. ``[######....]  40.0 % ring 2/6 pose 120/300 points 1.2 M tracked``.
+    """
+    f = min(1.0, max(0.0, float(fraction))) if math.isfinite(fraction) else 0.0
+    done = int(round(f * width))
+    pts = f'{points / 1e6:.2f} M' if points >= 1e6 else f'{points / 1e3:.1f} k'
+    return (f'[{"#" * done}{"." * (width - done)}] {100 * f:5.1f} % ring {ring}/{rings} '
+            f'pose {pose}/{poses} points {pts} {"tracked" if tracking else "NOT TRACKED"}')

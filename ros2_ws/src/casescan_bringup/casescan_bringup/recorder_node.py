@@ -1,0 +1,289 @@
+"""Recorder node ``casescan_recorder``: the session topics into a rosbag2 with MCAP storage.
+
+Subscriptions are raw (``raw=True``): the serialized CDR bytes go into the bag as received, no
+deserialise/reserialise. A writer thread drains a queue bounded in bytes; the bag is flushed
+(chunk closed, file flushed) every ``flush_period`` s, so a SIGKILL loses at most that much
+(``casescan-report`` recovers an unclosed bag). PointCloud2 messages whose declared sizes do not
+match their data are stored anyway, counted and reported. SIGINT/SIGTERM close the bag
+(``metadata.yaml`` written) and write the summary file.
+
+Parameters: ``bag_path``, ``topics``, ``types``, ``latched_topics``, ``best_effort_topics``,
+``depth``, ``flush_period``, ``max_queue_bytes``, ``status_period``, ``summary_file``.
+Publishes ``recorder/status`` (std_msgs/String, JSON).
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import queue
+import resource
+import sys
+import threading
+import time
+from datetime import datetime
+from pathlib import Path
+from typing import Any, Optional
+
+import rclpy
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from std_msgs.msg import String
+
+from .conversions import message_class, qos_of, typestore_for
+from .core.bag import SESSION_TOPICS, BagWriter, TopicSpec
+from .core.cloud import cloud_problem
+from .errors import BringupError, RecorderError
+
+CLOUD_TYPE = 'sensor_msgs/msg/PointCloud2'
+_STOP = object()
+
+
+def _rss_mb() -> float:
+    """Resident set size of this process, MiB (current, from /proc; peak as fallback)."""
+    try:
+        with open('/proc/self/statm') as f:
+            return int(f.read().split()[1]) * os.sysconf('SC_PAGE_SIZE') / 2**20
+    except (OSError, ValueError, IndexError):
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+class RecorderNode(Node):
+    """Records the session topics to a rosbag2 (MCAP) through rosbags.
+
+    :param kwargs: passed to :class:`rclpy.node.Node` (e.g. ``context``).
+    :raises RecorderError: on a bad topic/type configuration or when the bag cannot be created.
+    """
+
+    def __init__(self, **kwargs: Any) -> None:
+        """Declare the parameters, open the bag, subscribe the topics."""
+        super().__init__('casescan_recorder', **kwargs)
+        default_latched = [t.name for t in SESSION_TOPICS if t.durability == 'transient_local']
+        default_be = [t.name for t in SESSION_TOPICS if t.reliability == 'best_effort']
+        self.declare_parameter('bag_path', '', ParameterDescriptor(
+            description='bag directory to create (must not exist); empty: '
+                        'casescan_<date>_<time> in the working directory', read_only=True))
+        self.declare_parameter('topics', [t.name for t in SESSION_TOPICS], ParameterDescriptor(
+            description='topics to record (relative names resolve in the node namespace)',
+            read_only=True))
+        self.declare_parameter('types', [t.msgtype for t in SESSION_TOPICS], ParameterDescriptor(
+            description='message type of each topic, pkg/msg/Type, same order as topics',
+            read_only=True))
+        self.declare_parameter('latched_topics', default_latched, ParameterDescriptor(
+            description='topics subscribed transient_local (latched publishers)',
+            read_only=True))
+        self.declare_parameter('best_effort_topics', default_be, ParameterDescriptor(
+            description='topics subscribed best_effort (all others reliable)', read_only=True))
+        self.declare_parameter('depth', 1000, ParameterDescriptor(
+            description='subscription history depth of the volatile topics',
+            integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)],
+            read_only=True))
+        self.declare_parameter('flush_period', 0.5, ParameterDescriptor(
+            description='close the MCAP chunk and flush the file at least this often, s',
+            floating_point_range=[FloatingPointRange(from_value=0.01, to_value=60.0,
+                                                     step=0.0)]))
+        self.declare_parameter('max_queue_bytes', 512 * 2**20, ParameterDescriptor(
+            description='bound of the write queue, bytes; messages beyond it are dropped '
+                        'and counted',
+            integer_range=[IntegerRange(from_value=2**20, to_value=2**34, step=1)]))
+        self.declare_parameter('status_period', 1.0, ParameterDescriptor(
+            description='period of recorder/status, s',
+            floating_point_range=[FloatingPointRange(from_value=0.05, to_value=60.0,
+                                                     step=0.0)], read_only=True))
+        self.declare_parameter('summary_file', '', ParameterDescriptor(
+            description='JSON summary written at the end; empty: <bag_path>/'
+                        'recorder_summary.json', read_only=True))
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        topics = list(self.get_parameter('topics').value)
+        types = list(self.get_parameter('types').value)
+        if len(topics) != len(types) or not topics:
+            raise RecorderError(f'topics ({len(topics)}) and types ({len(types)}) must be '
+                                'non-empty lists of the same length')
+        latched = set(self.get_parameter('latched_topics').value)
+        best_effort = set(self.get_parameter('best_effort_topics').value)
+        depth = int(self.get_parameter('depth').value)
+        latched_depth = {t.name: t.depth for t in SESSION_TOPICS}
+        self.specs: list[TopicSpec] = []
+        classes = []
+        for name, msgtype in zip(topics, types):
+            classes.append(message_class(msgtype))
+            resolved = self.resolve_topic_name(name)
+            self.specs.append(TopicSpec(
+                resolved, msgtype, 'transient_local' if name in latched else 'volatile',
+                'best_effort' if name in best_effort else 'reliable',
+                depth if name not in latched else latched_depth.get(name, 10)))
+        bag_path = str(self.get_parameter('bag_path').value) or \
+            datetime.now().strftime('casescan_%Y%m%d_%H%M%S')
+        self.bag_path = Path(bag_path).absolute()
+        summary = str(self.get_parameter('summary_file').value)
+        self.summary_path = Path(summary) if summary else self.bag_path / 'recorder_summary.json'
+        self.typestore = typestore_for(types)
+        self.writer = BagWriter(self.bag_path, self.specs, self.typestore,
+                                float(self.get_parameter('flush_period').value))
+        try:
+            self.writer.open()
+        except BringupError as exc:
+            raise RecorderError(str(exc)) from exc
+        self.max_queue_bytes = int(self.get_parameter('max_queue_bytes').value)
+        self.received = {s.name: 0 for s in self.specs}
+        self.dropped = {s.name: 0 for s in self.specs}
+        self.malformed = {s.name: 0 for s in self.specs if s.msgtype == CLOUD_TYPE}
+        self.malformed_last = ''
+        self.write_errors = 0
+        self._queue: queue.Queue = queue.Queue()
+        self._queued_bytes = 0
+        self.max_queue_depth = 0
+        self.max_queued_bytes = 0
+        self._lock = threading.Lock()
+        self.started = time.time()
+        self._closed = False
+        self._thread = threading.Thread(target=self._write_loop, name='bag-writer', daemon=True)
+        self._thread.start()
+        self._subs = []
+        for spec, cls in zip(self.specs, classes):
+            self._subs.append(self.create_subscription(
+                cls, spec.name, self._callback(spec.name), qos_of(spec), raw=True))
+        self.status_pub = self.create_publisher(String, 'recorder/status', 10)
+        self.create_timer(float(self.get_parameter('status_period').value), self._publish_status)
+        self.get_logger().info(
+            f'recording {len(self.specs)} topics to {self.bag_path} (MCAP, flush every '
+            f'{self.writer.flush_period} s)')
+
+    def _on_set_parameters(self, params: list) -> SetParametersResult:
+        for p in params:
+            if p.name == 'flush_period':
+                v = p.value
+                if not isinstance(v, float) or not math.isfinite(v) or not 0.01 <= v <= 60:
+                    return SetParametersResult(successful=False,
+                                               reason='flush_period must be in [0.01, 60] s')
+                self.writer.flush_period = v
+            elif p.name == 'max_queue_bytes':
+                if not isinstance(p.value, int) or p.value < 2**20:
+                    return SetParametersResult(successful=False,
+                                               reason='max_queue_bytes must be >= 1 MiB')
+                self.max_queue_bytes = p.value
+        return SetParametersResult(successful=True)
+
+    def _callback(self, topic: str) -> Any:
+        def on_message(data: bytes) -> None:
+            stamp = time.time_ns()
+            size = len(data)
+            with self._lock:
+                self.received[topic] += 1
+                if self._queued_bytes + size > self.max_queue_bytes:
+                    self.dropped[topic] += 1
+                    return
+                self._queued_bytes += size
+                self.max_queued_bytes = max(self.max_queued_bytes, self._queued_bytes)
+            self._queue.put((topic, stamp, data))
+            depth = self._queue.qsize()
+            if depth > self.max_queue_depth:
+                self.max_queue_depth = depth
+        return on_message
+
+    def _check_cloud(self, topic: str, data: bytes) -> None:
+        try:
+            msg = self.typestore.deserialize_cdr(data, CLOUD_TYPE)
+            problem = cloud_problem(msg)
+        except Exception as exc:  # the bytes do not even decode as a PointCloud2
+            problem = f'does not decode as PointCloud2: {exc}'
+        if problem:
+            self.malformed[topic] += 1
+            self.malformed_last = problem
+            self.get_logger().warning(f'malformed PointCloud2 on {topic} (stored as received): '
+                                      f'{problem}', throttle_duration_sec=5.0)
+
+    def _write_loop(self) -> None:
+        period = self.writer.flush_period
+        while True:
+            try:
+                item = self._queue.get(timeout=min(0.1, period))
+            except queue.Empty:
+                self.writer.maybe_flush()
+                continue
+            if item is _STOP:
+                break
+            topic, stamp, data = item
+            with self._lock:
+                self._queued_bytes -= len(data)
+            if topic in self.malformed:
+                self._check_cloud(topic, data)
+            try:
+                self.writer.write(topic, stamp, data)
+            except Exception as exc:  # disk full etc.: count, say so, keep running
+                self.write_errors += 1
+                self.get_logger().error(f'cannot write to the bag: {exc}',
+                                        throttle_duration_sec=5.0)
+
+    def status(self) -> dict[str, Any]:
+        """Return the counts and health of the recorder as a dictionary."""
+        return {
+            'bag': str(self.bag_path), 'open': self.writer.is_open,
+            'elapsed_s': time.time() - self.started,
+            'received': dict(self.received), 'written': dict(self.writer.counts),
+            'dropped': dict(self.dropped), 'malformed_clouds': dict(self.malformed),
+            'malformed_last': self.malformed_last, 'write_errors': self.write_errors,
+            'queue_depth': self._queue.qsize(), 'queue_bytes': self._queued_bytes,
+            'max_queue_depth': self.max_queue_depth, 'max_queue_bytes': self.max_queued_bytes,
+            'bytes_written': self.writer.bytes_written, 'flushes': self.writer.flushes,
+            'rss_mb': _rss_mb()}
+
+    def _publish_status(self) -> None:
+        self.status_pub.publish(String(data=json.dumps(self.status())))
+
+    def close(self) -> dict[str, Any]:
+        """Drain the queue, close the bag (metadata written) and write the summary file.
+
+        :returns: the final status.
+        """
+        if self._closed:
+            return self.status()
+        self._closed = True
+        for sub in self._subs:
+            self.destroy_subscription(sub)
+        self._subs = []
+        self._queue.put(_STOP)
+        self._thread.join()
+        final = self.status()
+        self.writer.set_custom_data('casescan_recorder', json.dumps(
+            {k: final[k] for k in ('received', 'dropped', 'malformed_clouds')}))
+        self.writer.close()
+        final['open'] = False
+        try:
+            self.summary_path.parent.mkdir(parents=True, exist_ok=True)
+            self.summary_path.write_text(json.dumps(final, indent=2))
+        except OSError as exc:
+            self.get_logger().error(f'cannot write {self.summary_path}: {exc}')
+        return final
+
+
+def main(args: Optional[list[str]] = None) -> int:
+    """Run the recorder until SIGINT/SIGTERM; close the bag on the way out."""
+    rclpy.init(args=args)
+    node: Optional[RecorderNode] = None
+    code = 0
+    try:
+        node = RecorderNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except BringupError as exc:
+        print(f'casescan_recorder: error: {exc}', file=sys.stderr)
+        code = 1
+    finally:
+        if node is not None:
+            final = node.close()
+            lost = sum(final['dropped'].values())
+            print(f"casescan_recorder: closed {final['bag']}: "
+                  f"{sum(final['written'].values())} messages written, {lost} dropped",
+                  file=sys.stderr)
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())

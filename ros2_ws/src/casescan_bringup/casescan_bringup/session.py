@@ -1,0 +1,515 @@
+"""Session runner (``ros2 run casescan_bringup session``): a whole recorded scan, no launch.
+
+Starts the recorder, the I/O node, the simulator and the planner as processes in the session
+namespace with the YAML files of ``config/``, waits until they are in the graph, asks the
+planner for the plan (``plan_scan``, published and latched on ``scan_plan``), arms the I/O,
+runs ``execute_scan`` with a progress bar on stderr, stops the recorder first and then the
+nodes, writes the report and prints the summary table. SIGINT or SIGTERM cancels the goal,
+closes the bag and stops every process; the exit code is then non-zero.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections import deque
+from datetime import datetime
+from pathlib import Path
+from typing import Any, Callable, Optional, Sequence
+
+from .core.sessionconf import casing_parameters, load_config, progress_line
+from .errors import BringupError, SessionError
+
+EXIT_FAILED = 1
+EXIT_INTERRUPTED = 130
+
+
+def share_dir() -> Path:
+    """Config directory: the installed share of casescan_bringup, else the source tree."""
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        share = Path(get_package_share_directory('casescan_bringup')) / 'config'
+        if (share / 'session.yaml').exists():
+            return share
+    except Exception:  # not in the ament index: use the source tree
+        pass
+    return Path(__file__).resolve().parents[1] / 'config'
+
+
+def executable(package: str, name: str) -> Path:
+    """``lib/<package>/<name>`` through the ament index, as ``ros2 run`` finds it.
+
+    :raises SessionError: when the package or the executable is not installed.
+    """
+    from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+
+    try:
+        path = Path(get_package_prefix(package)) / 'lib' / package / name
+    except PackageNotFoundError:
+        raise SessionError(f'package {package!r} is not installed (not in the ament index); '
+                           'build the workspace and source it') from None
+    if not os.access(path, os.X_OK):
+        raise SessionError(f'{package} has no executable {name!r} ({path})')
+    return path
+
+
+class Child:
+    """A node process with its output in a log file.
+
+    :param label: short name for messages.
+    :param argv: command line.
+    :param env: environment.
+    :param log: log file path.
+    """
+
+    def __init__(self, label: str, node_name: str, argv: list[str], env: dict[str, str],
+                 log: Path) -> None:
+        """Start the process."""
+        self.label = label
+        self.node_name = node_name
+        self.argv = argv
+        self.log = log
+        self._handle = open(log, 'wb')
+        self.proc = subprocess.Popen(argv, env=env, stdout=self._handle,
+                                     stderr=subprocess.STDOUT, start_new_session=True)
+
+    def running(self) -> bool:
+        """Whether the process is alive."""
+        return self.proc.poll() is None
+
+    def tail(self, lines: int = 15) -> str:
+        """Last lines of its output."""
+        self._handle.flush()
+        try:
+            text = self.log.read_text(errors='replace')
+        except OSError:
+            return ''
+        return '\n'.join(deque(text.splitlines(), maxlen=lines))
+
+    def stop(self, timeout: float) -> int:
+        """SIGTERM, wait, SIGKILL after ``timeout``; return the exit code."""
+        if self.running():
+            try:
+                self.proc.send_signal(signal.SIGTERM)
+            except ProcessLookupError:
+                pass
+            try:
+                self.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+                self.proc.wait(5)
+        self._handle.close()
+        return self.proc.returncode
+
+
+class Session:
+    """One scan session: processes, ROS client side, bag and report.
+
+    :param config: validated configuration (see :mod:`casescan_bringup.core.sessionconf`).
+    :param out_dir: the session folder.
+    :param report: whether to write the report.
+    :param log: where progress and messages go (stderr).
+    """
+
+    def __init__(self, config: dict[str, Any], out_dir: Path, report: bool = True,
+                 log: Any = None) -> None:
+        """Prepare the session (nothing is started yet)."""
+        self.config = config
+        self.s = config['session']
+        self.ns = self.s['namespace'].rstrip('/') or '/'
+        self.out = Path(out_dir)
+        self.bag = self.out / 'bag'
+        self.want_report = report
+        self.err = log if log is not None else sys.stderr
+        self.children: list[Child] = []
+        self.interrupted: Optional[str] = None
+        self.node: Any = None
+        self.context: Any = None
+        self.executor: Any = None
+        self.goal_handle: Any = None
+        self.result: Any = None
+        self.feedback: Any = None
+        self.recorder_status: dict[str, Any] = {}
+        self.plan: Any = None
+        self.report_files: dict[str, Path] = {}
+        self.summary: dict[str, Any] = {}
+        self._last_bar = 0.0
+
+    # ---------------------------------------------------------------- helpers
+    def say(self, text: str) -> None:
+        """Print a message line on stderr."""
+        print(f'[session] {text}', file=self.err, flush=True)
+
+    def env(self) -> dict[str, str]:
+        """Environment of the children: this one, discovery on localhost unless set."""
+        env = dict(os.environ)
+        env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+        env['PYTHONUNBUFFERED'] = '1'
+        return env
+
+    def _spin_until(self, predicate: Callable[[], bool], timeout: float,
+                    what: str) -> None:
+        end = time.monotonic() + timeout
+        while not predicate():
+            self._check_alive()
+            if self.interrupted:
+                raise SessionError(f'interrupted by {self.interrupted} while {what}')
+            if time.monotonic() > end:
+                raise SessionError(f'timed out after {timeout:g} s {what}')
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def _check_alive(self) -> None:
+        for child in self.children:
+            if not child.running():
+                raise SessionError(
+                    f'{child.label} ({child.argv[0]}) exited with code {child.proc.returncode}'
+                    f'; its last output:\n{child.tail()}')
+
+    # ---------------------------------------------------------------- processes
+    def start_processes(self) -> None:
+        """Start recorder, io, sim and planner with their params files."""
+        config_dir = share_dir()
+        logs = self.out / 'logs'
+        logs.mkdir(parents=True, exist_ok=True)
+        casing = casing_parameters(self.config)
+        recorder = [str(executable('casescan_bringup', 'recorder')), '--ros-args',
+                    '-r', f'__ns:={self.ns}', '-p', f'bag_path:={self.bag}',
+                    '-p', f"flush_period:={float(self.s['recorder']['flush_period'])}"]
+        self.children.append(Child('recorder', 'casescan_recorder', recorder, self.env(),
+                                   logs / 'recorder.log'))
+        sim_params = [
+            f"time_scale:={float(self.s['time_scale'])}",
+            f"point_rate:={float(self.s['point_rate'])}",
+            *(f'casing.{k}:={v!r}' if isinstance(v, float) else
+              f"casing.{k}:={'true' if v else 'false'}" if isinstance(v, bool) else
+              f"casing.{k}:='{v}'" for k, v in casing.items())]
+        extra = {'sim': sim_params}
+        for key in ('io', 'sim', 'planner'):
+            spec = self.s['nodes'][key]
+            argv = [str(executable(spec['package'], spec['executable'])), '--ros-args',
+                    '-r', f'__ns:={self.ns}']
+            params_file = config_dir / spec.get('params_file', '')
+            if spec.get('params_file') and params_file.is_file():
+                argv += ['--params-file', str(params_file)]
+            for p in extra.get(key, []):
+                argv += ['-p', p]
+            self.children.append(Child(key, spec['name'], argv, self.env(),
+                                       logs / f'{key}.log'))
+        self.say(f'started {len(self.children)} processes in {self.ns} (logs in {logs})')
+
+    def stop_processes(self) -> dict[str, int]:
+        """Stop the recorder first (bag closed), then the nodes; return the exit codes."""
+        codes: dict[str, int] = {}
+        timeout = float(self.s['stop_timeout'])
+        for child in self.children:  # recorder is first
+            codes[child.label] = child.stop(timeout)
+        return codes
+
+    # ---------------------------------------------------------------- ROS side
+    def start_ros(self) -> None:
+        """Create the rclpy context and client node of the runner (no signal handlers of rclpy)."""
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.signals import SignalHandlerOptions
+
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node('casescan_session', namespace=self.ns,
+                                      context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        from std_msgs.msg import String
+
+        def on_status(msg: Any) -> None:
+            try:
+                self.recorder_status = json.loads(msg.data)
+            except ValueError:
+                pass
+        self.node.create_subscription(String, 'recorder/status', on_status, 10)
+
+    def stop_ros(self) -> None:
+        """Destroy the runner's node and context."""
+        import rclpy
+
+        if self.node is not None:
+            self.executor.shutdown()
+            self.node.destroy_node()
+            rclpy.try_shutdown(context=self.context)
+            self.node = None
+
+    def wait_for_nodes(self) -> None:
+        """Wait until every child's node is in the graph.
+
+        :raises SessionError: naming the missing node with its last output lines.
+        """
+        timeout = float(self.s['startup_timeout'])
+        end = time.monotonic() + timeout
+        pending = {f"{self.ns.rstrip('/')}/{c.node_name}": c for c in self.children}
+        while pending:
+            self._check_alive()
+            if self.interrupted:
+                raise SessionError(f'interrupted by {self.interrupted} during start-up')
+            names = {(ns.rstrip('/') + '/' + n) for n, ns in
+                     self.node.get_node_names_and_namespaces()}
+            for fq in [k for k in pending if k in names]:
+                pending.pop(fq)
+            if pending and time.monotonic() > end:
+                fq, child = next(iter(pending.items()))
+                raise SessionError(f'node {fq} ({child.label}) did not come up within '
+                                   f'{timeout:g} s; its last output:\n{child.tail()}')
+            self.executor.spin_once(timeout_sec=0.1)
+        self.say('all nodes are up')
+
+    def call(self, srv_type: Any, name: str, request: Any, timeout: float) -> Any:
+        """Call a service of the session; raise SessionError when absent or silent."""
+        client = self.node.create_client(srv_type, name)
+        try:
+            self._spin_until(client.service_is_ready, timeout, f'waiting for service {name}')
+            future = client.call_async(request)
+            self._spin_until(future.done, timeout, f'waiting for the answer of {name}')
+            return future.result()
+        finally:
+            self.node.destroy_client(client)
+
+    def make_plan(self) -> Any:
+        """Ask the planner for the plan (published and latched) and return it."""
+        from casescan_msgs.srv import PlanScan
+
+        req = PlanScan.Request()
+        for key, value in casing_parameters(self.config).items():
+            setattr(req.casing, key, value)
+        req.casing.frame_id = 'workpiece'
+        for key, value in (self.config.get('scanner') or {}).items():
+            setattr(req.scanner, key, float(value))
+        req.scanner.point_rate = float(self.s['point_rate'])
+        req.speed = float(self.s['speed'])
+        req.adjust_time = float(self.s['adjust_time'])
+        req.method = self.s['method']
+        req.deflection_angles = [float(a) for a in self.s.get('deflection_angles') or []]
+        req.deflection_margin = float(self.s.get('deflection_margin', 0.0))
+        req.compensate_overlap = bool(self.s.get('compensate_overlap', True))
+        req.surfaces = self.s['surfaces']
+        req.publish = True
+        self.say(f"planning: casing {self.s['casing']}, method {req.method}, "
+                 f'surfaces {req.surfaces}')
+        res = self.call(PlanScan, 'plan_scan', req, float(self.s['plan_timeout']))
+        if not res.success:
+            raise SessionError(f'the planner refused the plan: {res.message}')
+        self.plan = res.plan
+        self.say(f'plan: {len(res.plan.rings)} rings, {len(res.plan.poses)} poses, '
+                 f'{res.plan.posture_count} postures, Q = {res.plan.path_length:.3f} m, '
+                 f'T = {res.plan.estimated_duration:.1f} s')
+        # The recorder must hold the latched plan before the scan starts.
+        self._spin_until(lambda: self._received('scan_plan') >= 1, 20.0,
+                         'waiting for the recorder to record scan_plan')
+        return res.plan
+
+    def _received(self, topic: str) -> int:
+        got = self.recorder_status.get('received', {})
+        return int(got.get(f"{self.ns.rstrip('/')}/{topic}", 0))
+
+    def arm(self) -> None:
+        """Arm the I/O module (io/arm true)."""
+        from std_srvs.srv import SetBool
+
+        res = self.call(SetBool, 'io/arm', SetBool.Request(data=True), 20.0)
+        if not res.success:
+            raise SessionError(f'the I/O module refused to arm: {res.message}')
+        self.say('I/O armed')
+
+    def _on_feedback(self, msg: Any) -> None:
+        self.feedback = msg.feedback.progress
+        now = time.monotonic()
+        if now - self._last_bar < 0.25:
+            return
+        self._last_bar = now
+        p = self.feedback
+        rings = len(self.plan.rings) if self.plan is not None else 0
+        line = progress_line(p.progress, p.ring_index + 1, rings, p.pose_index, p.pose_count,
+                             p.points, p.tracking)
+        if self.err.isatty():
+            print('\r' + line, end='', file=self.err, flush=True)
+        else:
+            print(line, file=self.err, flush=True)
+
+    def execute(self) -> Any:
+        """Send the execute_scan goal with the plan and wait for the result (or cancel)."""
+        from casescan_msgs.action import ExecuteScan
+        from rclpy.action import ActionClient
+
+        client = ActionClient(self.node, ExecuteScan, 'execute_scan')
+        self._spin_until(lambda: client.server_is_ready(), 30.0,
+                         'waiting for the execute_scan action server')
+        goal = ExecuteScan.Goal()
+        goal.plan = self.plan
+        goal.start_index = int(self.s['start_index'])
+        goal.time_scale = float(self.s['time_scale'])
+        future = client.send_goal_async(goal, feedback_callback=self._on_feedback)
+        self._spin_until(future.done, 30.0, 'waiting for the goal to be accepted')
+        handle = future.result()
+        if not handle.accepted:
+            raise SessionError('the simulator rejected the execute_scan goal')
+        self.goal_handle = handle
+        self.say('scan started')
+        result_future = handle.get_result_async()
+        while not result_future.done():
+            self._check_alive()
+            if self.interrupted:
+                self.say(f'{self.interrupted}: cancelling the scan')
+                cancel = handle.cancel_goal_async()
+                end = time.monotonic() + 10.0
+                while not (result_future.done() or time.monotonic() > end):
+                    self.executor.spin_once(timeout_sec=0.05)
+                raise SessionError(f'interrupted by {self.interrupted}; scan cancelled'
+                                   + ('' if cancel.done() else ' (no cancel answer)'))
+            self.executor.spin_once(timeout_sec=0.05)
+        if self.err.isatty():
+            print(file=self.err)
+        self.result = result_future.result().result
+        return self.result
+
+    def drain(self) -> None:
+        """Wait until the recorder has received every point cloud the simulator published."""
+        frames = int(getattr(self.result, 'frames', 0)) if self.result is not None else 0
+        end = time.monotonic() + float(self.s['drain_timeout'])
+        while time.monotonic() < end and not self.interrupted:
+            self.executor.spin_once(timeout_sec=0.1)
+            st = self.recorder_status
+            if self._received('points') >= frames and st.get('queue_depth', 1) == 0:
+                return
+        self.say(f"warning: the recorder received {self._received('points')} of {frames} "
+                 'point clouds before it was stopped')
+
+    # ---------------------------------------------------------------- whole session
+    def run(self) -> int:
+        """Run the session; return the exit code."""
+        self.out.mkdir(parents=True, exist_ok=True)
+        code = 0
+        failure: Optional[str] = None
+        try:
+            self.start_ros()
+            self.start_processes()
+            self.wait_for_nodes()
+            self.make_plan()
+            self.arm()
+            result = self.execute()
+            if not result.success:
+                failure = f'the scan failed: {result.message}'
+            self.drain()
+        except BringupError as exc:
+            failure = str(exc)
+        finally:
+            try:
+                exit_codes = self.stop_processes()
+            finally:
+                self.stop_ros()
+        bad = {k: v for k, v in exit_codes.items() if v != 0}
+        if bad and not failure and not self.interrupted:
+            failure = 'processes exited with errors: ' + ', '.join(
+                f'{k} {v}' for k, v in bad.items())
+        if self.interrupted:
+            code = EXIT_INTERRUPTED
+        elif failure:
+            code = EXIT_FAILED
+        if failure:
+            self.say(f'error: {failure}')
+        self.write_report()
+        self.print_summary(exit_codes)
+        return code
+
+    def write_report(self) -> None:
+        """Report from the bag (also after a failure, when the bag holds data)."""
+        if not self.want_report or not (self.bag / 'metadata.yaml').exists():
+            if self.bag.exists():
+                self.say(f'bag: {self.bag}')
+            return
+        from .core.report import report_from_bag
+
+        r = self.s['report']
+        try:
+            report, self.report_files = report_from_bag(
+                self.bag, self.out / 'report', spacing=float(r['spacing']),
+                tolerance=float(r['tolerance']), cell=float(r['cell']))
+            self.summary = report.summary
+        except BringupError as exc:
+            self.say(f'no report: {exc}')
+
+    def print_summary(self, exit_codes: dict[str, int]) -> None:
+        """Print the summary table and the paths of bag and report, on stdout."""
+        from .core.report import summary_rows
+        from .report_cli import print_table
+
+        summary = dict(self.summary) if self.summary else {}
+        res = self.result
+        if res is not None:
+            summary['simulation'] = {'tracking_losses': int(res.tracking_losses),
+                                     'collisions': len(res.collision_poses),
+                                     'unreachable': len(res.unreachable_poses)}
+            summary.setdefault('timing', {})['simulated_s'] = float(res.simulated_duration)
+            summary.setdefault('points', {})['total'] = summary.get('points', {}).get(
+                'total', int(res.points))
+        if summary:
+            print('casescan session summary:')
+            print_table(summary_rows(summary))
+        if res is not None:
+            print(f'  result: {"success" if res.success else "FAILED"}: {res.message}; '
+                  f'{res.points} points in {res.frames} frames, wall {res.wall_duration:.1f} s')
+        print(f'  exit codes: {exit_codes}')
+        print(f'bag: {self.bag}')
+        if self.report_files:
+            print(f"report: {self.report_files['markdown']}")
+
+
+def parser() -> argparse.ArgumentParser:
+    """Command-line parser of the runner."""
+    p = argparse.ArgumentParser(prog='session', description=__doc__.split('\n')[0])
+    p.add_argument('--config', type=Path, default=None,
+                   help='runner config YAML (default: share/casescan_bringup/config/'
+                        'session.yaml)')
+    p.add_argument('--out', type=Path, default=None,
+                   help='session folder (default: <session.out>/<date>_<time>)')
+    p.add_argument('--point-rate', type=float, default=None, help='scanner points/s')
+    p.add_argument('--time-scale', type=float, default=None,
+                   help='0 = as fast as possible, 1 = real time, k = k x real time')
+    p.add_argument('--surfaces', choices=('outer', 'inner', 'both'), default=None)
+    p.add_argument('--method', choices=('paper', 'model', 'optimized'), default=None)
+    p.add_argument('--casing', default=None, help='a casing of the config (small, paper)')
+    p.add_argument('--start-index', type=int, default=None, help='first pose to run')
+    p.add_argument('--no-report', action='store_true', help='record only, no report')
+    return p
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Run one session; exit code 0 on success, 1 on failure, 130 when interrupted."""
+    args = parser().parse_args(argv)
+    try:
+        config = load_config(args.config or share_dir() / 'session.yaml', {
+            'point_rate': args.point_rate, 'time_scale': args.time_scale,
+            'surfaces': args.surfaces, 'method': args.method, 'casing': args.casing,
+            'start_index': args.start_index})
+    except BringupError as exc:
+        print(f'session: error: {exc}', file=sys.stderr)
+        return EXIT_FAILED
+    out = args.out or Path(config['session']['out']) / datetime.now().strftime(
+        '%Y%m%d_%H%M%S')
+    session = Session(config, out, report=not args.no_report)
+
+    def on_signal(signum: int, _frame: Any) -> None:
+        session.interrupted = signal.Signals(signum).name
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    code = session.run()
+    if session.interrupted:
+        print(f'session: interrupted by {session.interrupted}; processes stopped, bag closed: '
+              f'{session.bag}', file=sys.stderr)
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())

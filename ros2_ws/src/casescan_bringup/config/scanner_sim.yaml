@@ -1,0 +1,35 @@
+# Parameters of casescan_scanner_sim (scanner_sim_node) for the demo session.
+# SI units (m, rad, s). The cell layout parameters (cell.robot_base_xyz, cell.positioner_xyz,
+# cell.positioner_yaw, cell.tracker_xyz, cell.tracker_rpy, scanner.mount_xyz,
+# scanner.mount_rpy) are left out on purpose: their defaults come from
+# casescan_scanner_sim.core.cell.default_cell(); set them here to move a part of the cell.
+/**/casescan_scanner_sim:
+  ros__parameters:
+    time_scale: 0.0              # 1 = real time, k = k x real time, 0 = as fast as possible
+    trigger_source: io           # io: the io node's io/scanner/trigger; plan: standalone
+    wait_for_ready: true         # io mode: hold the robot while the io module is DISARMED
+    frame_rate: 60.0             # Hz (the tracker's rate)
+    point_rate: 60000.0          # measurements/s (the scanner can do 480000)
+    points_qos_depth: 50         # reliable, keep-last
+    noise: true
+    collision_margin: 0.005      # m
+    collision_stride: 6          # frames between collision checks (and every segment end)
+    heartbeat_rate: 10.0         # Hz
+    feedback_rate: 4.0           # Hz (wall)
+    transit_speed: 0.25          # m/s, rises / approach / retreat
+    accel: 0.5                   # m/s^2 (paper section 4.2)
+    frame_id: workpiece
+    seed: 1
+    snapshot_dir: /tmp/casescan_snapshots
+    casing:
+      bottom_radius: 0.425
+      height: 0.60
+      cone_angle: 0.12435499454676144   # atan(1/8) = 7.125 deg
+      wall_thickness: 0.004
+      mesh_file: ''
+      with_features: true
+      mesh_spacing: 0.01
+    tracker:
+      min_targets: 4
+      sigma_position: 3.0e-5     # m
+      sigma_orientation: 5.0e-6  # rad

@@ -1,0 +1,348 @@
+"""Conversions between the planner's core types and the ROS messages (the only such module).
+
+Every conversion fills every field of the message. SI units throughout.
+"""
+from __future__ import annotations
+
+import math
+from typing import List, Optional, Sequence
+
+import numpy as np
+from builtin_interfaces.msg import Duration, Time
+from casescan_msgs.msg import CasingGeometry, ScannerModel as ScannerModelMsg
+from casescan_msgs.msg import ScanPlan as ScanPlanMsg
+from casescan_msgs.msg import ScanRing
+from geometry_msgs.msg import Point, Pose, PoseArray, Quaternion, Vector3
+from std_msgs.msg import ColorRGBA, Header
+from visualization_msgs.msg import Marker, MarkerArray
+
+from casescan_planner.core.casing import ConeCasing, MeshCasing, casing_from_parameters
+from casescan_planner.core.plan import (PlanOptions, Ring, ScanPlan, SCAN)
+from casescan_planner.core.scanner import ScannerModel
+from casescan_planner.errors import PlannerError
+
+_SURFACE_CODE = {'outer': ScanRing.SURFACE_OUTER, 'inner': ScanRing.SURFACE_INNER}
+_SURFACE_NAME = {v: k for k, v in _SURFACE_CODE.items()}
+SCANNER_FIELDS = ('standoff', 'standoff_min', 'standoff_max', 'field_width', 'field_height',
+                  'fan_angle', 'sector_angle', 'accuracy', 'point_rate')
+
+
+# ---------------------------------------------------------------- casing / scanner
+def casing_to_msg(casing: 'ConeCasing | MeshCasing', frame_id: str = '') -> CasingGeometry:
+    """Casing -> ``casescan_msgs/CasingGeometry``.
+
+    :param casing: the casing (a mesh casing reports its fitted cone and its file).
+    :param frame_id: frame id ('' = the casing's own).
+    :returns: the message.
+    """
+    cone = casing.cone
+    msg = CasingGeometry()
+    msg.frame_id = frame_id or cone.frame_id
+    msg.bottom_radius = float(cone.bottom_radius)
+    msg.height = float(cone.height)
+    msg.cone_angle = float(cone.cone_angle)
+    msg.wall_thickness = float(cone.wall_thickness)
+    msg.mesh_file = str(getattr(casing, 'path', '') or '')
+    msg.with_features = bool(len(getattr(casing, 'features', ())) > 0)
+    return msg
+
+
+def casing_from_msg(msg: CasingGeometry, default_frame: str = 'workpiece'
+                    ) -> 'ConeCasing | MeshCasing':
+    """``CasingGeometry`` -> casing (parametric cone, with features if asked, or a mesh).
+
+    :param msg: the message.
+    :param default_frame: frame id when ``msg.frame_id`` is empty.
+    :returns: the casing.
+    :raises PlannerError: on invalid geometry or a bad mesh file.
+    """
+    return casing_from_parameters(float(msg.bottom_radius), float(msg.height),
+                                  float(msg.cone_angle), float(msg.wall_thickness),
+                                  mesh_file=str(msg.mesh_file),
+                                  with_features=bool(msg.with_features),
+                                  frame_id=msg.frame_id or default_frame)
+
+
+def scanner_to_msg(scanner: ScannerModel) -> ScannerModelMsg:
+    """Scanner model -> ``casescan_msgs/ScannerModel``.
+
+    :param scanner: the model.
+    :returns: the message.
+    """
+    msg = ScannerModelMsg()
+    for name in SCANNER_FIELDS:
+        setattr(msg, name, float(getattr(scanner, name)))
+    return msg
+
+
+def scanner_from_msg(msg: ScannerModelMsg) -> ScannerModel:
+    """``casescan_msgs/ScannerModel`` -> validated scanner model.
+
+    :param msg: the message.
+    :returns: the model.
+    :raises PlannerError: on invalid values.
+    """
+    return ScannerModel(**{name: float(getattr(msg, name)) for name in SCANNER_FIELDS})
+
+
+def scanner_msg_is_empty(msg: ScannerModelMsg) -> bool:
+    """Whether every field of a scanner message is zero (= "use the default").
+
+    :param msg: the message.
+    :returns: True if all fields are 0.
+    """
+    return all(float(getattr(msg, name)) == 0.0 for name in SCANNER_FIELDS)
+
+
+def casing_msg_is_empty(msg: CasingGeometry) -> bool:
+    """Whether a casing message is all zero with no mesh (= "use the default").
+
+    :param msg: the message.
+    :returns: True if it carries no geometry.
+    """
+    return (not msg.mesh_file and msg.bottom_radius == 0.0 and msg.height == 0.0
+            and msg.cone_angle == 0.0 and msg.wall_thickness == 0.0)
+
+
+# ---------------------------------------------------------------- poses / plans
+def pose_msg(position: Sequence[float], quat: Sequence[float]) -> Pose:
+    """Position (m) and quaternion (x, y, z, w) -> ``geometry_msgs/Pose``.
+
+    :param position: ``(3,)`` m.
+    :param quat: ``(4,)`` (x, y, z, w).
+    :returns: the pose.
+    """
+    p = Pose()
+    p.position = Point(x=float(position[0]), y=float(position[1]), z=float(position[2]))
+    p.orientation = Quaternion(x=float(quat[0]), y=float(quat[1]), z=float(quat[2]),
+                               w=float(quat[3]))
+    return p
+
+
+def ring_to_msg(ring: Ring) -> ScanRing:
+    """Core ring -> ``casescan_msgs/ScanRing``.
+
+    :param ring: the ring.
+    :returns: the message.
+    """
+    msg = ScanRing()
+    msg.index = int(ring.index)
+    msg.surface = _SURFACE_CODE[ring.surface]
+    msg.height = float(ring.height)
+    msg.radius = float(ring.radius)
+    msg.path_radius = float(ring.path_radius)
+    msg.deflection_angle = float(ring.deflection_angle)
+    msg.postures = int(ring.postures)
+    msg.scan_length = float(ring.scan_length)
+    msg.rise_length = float(ring.rise_length)
+    msg.first_pose = int(ring.first_pose)
+    msg.pose_count = int(ring.pose_count)
+    return msg
+
+
+def plan_to_msg(plan: ScanPlan, stamp: Optional[Time] = None, frame_id: str = ''
+                ) -> ScanPlanMsg:
+    """Core plan -> ``casescan_msgs/ScanPlan`` (every field filled).
+
+    :param plan: the plan.
+    :param stamp: header stamp (default zero time).
+    :param frame_id: header frame ('' = the casing's frame).
+    :returns: the message.
+    """
+    frame = frame_id or plan.casing.cone.frame_id
+    msg = ScanPlanMsg()
+    msg.header = Header(stamp=stamp or Time(), frame_id=frame)
+    msg.method = plan.method
+    msg.casing = casing_to_msg(plan.casing, frame)
+    msg.scanner = scanner_to_msg(plan.scanner)
+    msg.speed = float(plan.speed)
+    msg.adjust_time = float(plan.adjust_time)
+    msg.rings = [ring_to_msg(r) for r in plan.rings]
+    msg.poses = [pose_msg(p, q) for p, q in zip(plan.positions, plan.quaternions)]
+    msg.segment_kinds = [int(k) for k in plan.kinds]
+    msg.trigger = [bool(t) for t in plan.trigger]
+    msg.ring_index = [int(i) for i in plan.ring_index]
+    msg.positioner_yaw = ([] if plan.positioner_yaw is None
+                          else [float(v) for v in plan.positioner_yaw])
+    msg.scan_length = float(plan.scan_length)
+    msg.rise_length = float(plan.rise_length)
+    msg.path_length = float(plan.path_length)
+    msg.posture_count = int(plan.posture_count)
+    msg.estimated_duration = float(plan.estimated_duration)
+    return msg
+
+
+def plan_from_msg(msg: ScanPlanMsg) -> ScanPlan:
+    """``casescan_msgs/ScanPlan`` -> core plan (for consumers of ``scan_plan``).
+
+    The casing is rebuilt from ``msg.casing`` (a mesh casing only if its file is readable
+    here); ring fields that the message does not carry (adjust angle, Eq. 2 length) are
+    recomputed from the ring's postures and radii.
+
+    :param msg: the message.
+    :returns: the plan.
+    :raises PlannerError: if the arrays have inconsistent lengths or the casing is invalid.
+    """
+    n = len(msg.poses)
+    for name in ('segment_kinds', 'trigger', 'ring_index'):
+        if len(getattr(msg, name)) != n:
+            raise PlannerError(f'ScanPlan.{name} has {len(getattr(msg, name))} entries for '
+                               f'{n} poses')
+    if msg.positioner_yaw and len(msg.positioner_yaw) != n:
+        raise PlannerError(f'ScanPlan.positioner_yaw has {len(msg.positioner_yaw)} entries '
+                           f'for {n} poses')
+    casing = casing_from_msg(msg.casing, msg.header.frame_id or 'workpiece')
+    scanner = scanner_from_msg(msg.scanner)
+    pos = np.array([[p.position.x, p.position.y, p.position.z] for p in msg.poses],
+                   dtype=float).reshape(-1, 3)
+    quat = np.array([[p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w]
+                     for p in msg.poses], dtype=float).reshape(-1, 4)
+    rings: List[Ring] = []
+    beta = casing.cone.cone_angle
+    for r in msg.rings:
+        surface = _SURFACE_NAME.get(int(r.surface), 'outer')
+        n_sides = max(int(r.postures), 1)
+        sign = 1.0 if surface == 'outer' else -1.0
+        rings.append(Ring(index=int(r.index), surface=surface, height=float(r.height),
+                          radius=float(r.radius), path_radius=float(r.path_radius),
+                          deflection_angle=float(r.deflection_angle), postures=int(r.postures),
+                          scan_length=float(r.scan_length), rise_length=float(r.rise_length),
+                          first_pose=int(r.first_pose), pose_count=int(r.pose_count),
+                          scanner_height=float(r.height) - sign * scanner.standoff
+                          * math.sin(beta),
+                          adjust_angle=2.0 * math.pi / n_sides,
+                          scan_length_eq2=n_sides * (float(r.radius) + sign * scanner.standoff)
+                          * math.tan(float(r.deflection_angle))))
+    kinds = np.array(list(msg.segment_kinds), dtype=np.uint8)
+    seg = np.concatenate([[0.0], np.linalg.norm(np.diff(pos, axis=0), axis=1)]) if n else \
+        np.zeros(0)
+    transfer = float(seg[(kinds == 3) | (kinds == 4)].sum()) if n else 0.0
+    return ScanPlan(positions=pos, quaternions=quat, kinds=kinds,
+                    trigger=np.array(list(msg.trigger), dtype=bool),
+                    ring_index=np.array(list(msg.ring_index), dtype=np.int64),
+                    positioner_yaw=(np.array(list(msg.positioner_yaw), dtype=float)
+                                    if msg.positioner_yaw else None),
+                    rings=rings, scan_length=float(msg.scan_length),
+                    rise_length=float(msg.rise_length), path_length=float(msg.path_length),
+                    posture_count=int(msg.posture_count),
+                    estimated_duration=float(msg.estimated_duration), speed=float(msg.speed),
+                    adjust_time=float(msg.adjust_time), method=msg.method, casing=casing,
+                    scanner=scanner, transfer_length=transfer,
+                    scan_length_eq2=float(sum(r.scan_length_eq2 for r in rings)))
+
+
+def plan_to_pose_array(plan: ScanPlan, stamp: Optional[Time] = None, frame_id: str = ''
+                       ) -> PoseArray:
+    """Core plan -> ``geometry_msgs/PoseArray`` of the scanner poses in order.
+
+    :param plan: the plan.
+    :param stamp: header stamp.
+    :param frame_id: header frame ('' = the casing's frame).
+    :returns: the pose array.
+    """
+    msg = PoseArray()
+    msg.header = Header(stamp=stamp or Time(), frame_id=frame_id or plan.casing.cone.frame_id)
+    msg.poses = [pose_msg(p, q) for p, q in zip(plan.positions, plan.quaternions)]
+    return msg
+
+
+def options_from_request(request: object, current: PlanOptions) -> PlanOptions:
+    """``PlanScan`` request -> plan options; empty fields take ``current`` values.
+
+    Empty means: ``method`` or ``surfaces`` '' , ``speed`` 0 (then ``adjust_time`` 0 is
+    also taken from ``current``), ``deflection_angles`` empty.
+
+    :param request: ``casescan_msgs/srv/PlanScan.Request``.
+    :param current: the node's current options.
+    :returns: options (not yet validated).
+    """
+    speed = float(request.speed)
+    adjust = float(request.adjust_time)
+    if speed == 0.0:
+        speed = current.speed
+        if adjust == 0.0:
+            adjust = current.adjust_time
+    angles = tuple(float(g) for g in request.deflection_angles) or current.deflection_angles
+    return PlanOptions(method=request.method or current.method,
+                       deflection_angles=angles,
+                       deflection_margin=float(request.deflection_margin),
+                       compensate_overlap=bool(request.compensate_overlap),
+                       surfaces=request.surfaces or current.surfaces,
+                       speed=speed, adjust_time=adjust,
+                       approach_distance=current.approach_distance,
+                       transfer_clearance=current.transfer_clearance,
+                       min_inner_path_radius=current.min_inner_path_radius,
+                       check_band=current.check_band)
+
+
+# ---------------------------------------------------------------- markers
+def _color(r: float, g: float, b: float, a: float = 1.0) -> ColorRGBA:
+    """Build a colour.
+
+    :returns: ``std_msgs/ColorRGBA``.
+    """
+    return ColorRGBA(r=float(r), g=float(g), b=float(b), a=float(a))
+
+
+def plan_markers(plan: ScanPlan, stamp: Optional[Time] = None, frame_id: str = '',
+                 namespace: str = 'casescan_plan') -> MarkerArray:
+    """Markers of a plan for RViz / Foxglove: path line strip, ring labels, casing outline.
+
+    Marker 0 is DELETEALL (clears markers of an older plan). The path is a LINE_STRIP with
+    per-vertex colours (scan green, adjust/rise blue, approach/retreat grey); each ring has a
+    TEXT_VIEW_FACING label; the casing outline is a LINE_LIST of the outer and inner rim
+    circles and 24 generatrices.
+
+    :param plan: the plan.
+    :param stamp: header stamp.
+    :param frame_id: frame ('' = the casing's frame).
+    :param namespace: marker namespace.
+    :returns: the marker array.
+    """
+    frame = frame_id or plan.casing.cone.frame_id
+    header = Header(stamp=stamp or Time(), frame_id=frame)
+    out = MarkerArray()
+    clear = Marker(header=header, ns=namespace, id=0, action=Marker.DELETEALL)
+    out.markers.append(clear)
+    path = Marker(header=header, ns=namespace + '/path', id=1, type=Marker.LINE_STRIP,
+                  action=Marker.ADD, lifetime=Duration(), frame_locked=False)
+    path.pose.orientation.w = 1.0
+    path.scale = Vector3(x=0.004, y=0.0, z=0.0)
+    path.color = _color(0.1, 0.8, 0.2)
+    path.points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in plan.positions]
+    colors = {SCAN: _color(0.1, 0.8, 0.2)}
+    path.colors = [colors.get(int(k), _color(0.2, 0.4, 1.0) if int(k) in (1, 2)
+                              else _color(0.6, 0.6, 0.6)) for k in plan.kinds]
+    out.markers.append(path)
+    for ring in plan.rings:
+        label = Marker(header=header, ns=namespace + '/rings', id=100 + ring.index,
+                       type=Marker.TEXT_VIEW_FACING, action=Marker.ADD)
+        p = plan.positions[ring.first_pose]
+        label.pose.position = Point(x=float(p[0]), y=float(p[1]), z=float(p[2]) + 0.03)
+        label.pose.orientation.w = 1.0
+        label.scale = Vector3(x=0.0, y=0.0, z=0.03)
+        label.color = _color(1.0, 1.0, 1.0)
+        label.text = (f'ring {ring.index} {ring.surface}: n={ring.postures}, '
+                      f'gamma={math.degrees(ring.deflection_angle):.2f} deg')
+        out.markers.append(label)
+    cone = plan.casing.cone
+    outline = Marker(header=header, ns=namespace + '/casing', id=2, type=Marker.LINE_LIST,
+                     action=Marker.ADD)
+    outline.pose.orientation.w = 1.0
+    outline.scale = Vector3(x=0.002, y=0.0, z=0.0)
+    outline.color = _color(0.8, 0.7, 0.3, 0.8)
+    theta = np.linspace(0.0, 2.0 * math.pi, 73)
+    pts: List[Point] = []
+    for surface in ('outer', 'inner'):
+        for z in (0.0, cone.height):
+            r = float(cone.surface_radius(surface, z))
+            for a, b in zip(theta[:-1], theta[1:]):
+                pts.append(Point(x=r * math.cos(a), y=r * math.sin(a), z=z))
+                pts.append(Point(x=r * math.cos(b), y=r * math.sin(b), z=z))
+    r0, r1 = float(cone.outer_radius(0.0)), float(cone.outer_radius(cone.height))
+    for a in theta[:-1:3]:
+        pts.append(Point(x=r0 * math.cos(a), y=r0 * math.sin(a), z=0.0))
+        pts.append(Point(x=r1 * math.cos(a), y=r1 * math.sin(a), z=float(cone.height)))
+    outline.points = pts
+    out.markers.append(outline)
+    return out

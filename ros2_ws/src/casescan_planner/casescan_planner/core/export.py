@@ -1,0 +1,274 @@
+"""Robot program and pose exports of a scan plan: ABB RAPID module, CSV and JSON.
+
+The RAPID module is the paper's offline-programmed path (section 4.2): a ``tooldata`` for the
+scanner, a ``wobjdata`` for the casing (workpiece frame), one ``robtarget`` per pose (mm,
+quaternion ``[q1, q2, q3, q4] = (w, x, y, z)``), ``speeddata`` built from the plan (scan moves
+at ``speed``, posture adjustments at ``adjust_angle / adjust_time``), ``MoveL`` for every
+motion (``MoveJ`` to the first pose) and ``SetDO`` of the scanner trigger output around every
+scan segment. Positions in the RAPID file are in mm as RAPID requires; CSV and JSON are SI.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+from dataclasses import dataclass
+from typing import Any, Dict, List, Sequence
+
+import numpy as np
+
+from casescan_planner.core import transforms as tf
+from casescan_planner.core.plan import (ADJUST, APPROACH, KIND_NAMES, RETREAT, RISE, SCAN,
+                                        ScanPlan)
+from casescan_planner.errors import ExportError
+
+_IDENT_OK = set('abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_')
+
+
+@dataclass(frozen=True)
+class RapidOptions:
+    """Settings of the RAPID export.
+
+    :param module_name: RAPID module name (identifier, <= 32 characters).
+    :param trigger_signal: digital output that starts scanner acquisition (SPEC 4.4).
+    :param tool_position: scanner TCP in the flange (tool0) frame, m.
+    :param tool_quat: TCP orientation in tool0, (x, y, z, w).
+    :param tool_mass: scanner mass, kg (> 0 for RAPID).
+    :param tool_cog: centre of gravity in tool0, m.
+    :param wobj_position: workpiece frame in the robot's world frame, m.
+    :param wobj_quat: workpiece orientation in world, (x, y, z, w).
+    :param transfer_speed: TCP speed of approach / retreat motions, m/s.
+    """
+
+    module_name: str = 'CasescanScan'
+    trigger_signal: str = 'doScanTrigger'
+    tool_position: Sequence[float] = (0.0, 0.0, 0.25)
+    tool_quat: Sequence[float] = (0.0, 0.0, 0.0, 1.0)
+    tool_mass: float = 1.5
+    tool_cog: Sequence[float] = (0.0, 0.0, 0.08)
+    wobj_position: Sequence[float] = (0.0, 0.0, 0.0)
+    wobj_quat: Sequence[float] = (0.0, 0.0, 0.0, 1.0)
+    transfer_speed: float = 0.2
+
+
+def _check_ident(name: str, what: str) -> None:
+    """Raise unless ``name`` is a valid RAPID identifier.
+
+    :param name: the identifier.
+    :param what: what it names, for the message.
+    :raises ExportError: if invalid.
+    """
+    if (not name or len(name) > 32 or not name[0].isalpha()
+            or not set(name) <= _IDENT_OK):
+        raise ExportError(f'{what} must be a RAPID identifier (letter first, letters, digits, '
+                          f'_; <= 32 characters), got {name!r}')
+
+
+def _num(x: float, digits: int = 3) -> str:
+    """Format a number for RAPID (no exponent for ordinary values, no '-0').
+
+    :param x: the value.
+    :param digits: decimals.
+    :returns: text.
+    """
+    text = f'{x:.{digits}f}'
+    if float(text) == 0.0:
+        text = f'{0.0:.{digits}f}'
+    return text
+
+
+def _pose_text(position_m: Sequence[float], quat_xyzw: Sequence[float]) -> str:
+    """RAPID ``pose`` literal ``[[x, y, z], [q1, q2, q3, q4]]`` in mm.
+
+    :param position_m: position, m.
+    :param quat_xyzw: orientation (x, y, z, w).
+    :returns: text.
+    """
+    p = np.asarray(position_m, dtype=float) * 1000.0
+    q = tf.quat_to_wxyz(np.asarray(quat_xyzw, dtype=float))
+    return ('[[' + ','.join(_num(v, 3) for v in p) + '],['
+            + ','.join(_num(v, 7) for v in q) + ']]')
+
+
+def _speed_text(v_tcp_mm: float, v_ori_deg: float) -> str:
+    """RAPID ``speeddata`` literal ``[v_tcp, v_ori, v_leax, v_reax]``.
+
+    :param v_tcp_mm: TCP speed, mm/s.
+    :param v_ori_deg: reorientation speed, deg/s.
+    :returns: text.
+    """
+    return f'[{_num(v_tcp_mm, 2)},{_num(v_ori_deg, 2)},5000,1000]'
+
+
+def rapid_module(plan: ScanPlan, options: RapidOptions = RapidOptions()) -> str:
+    """Write a plan as an ABB RAPID module (text).
+
+    :param plan: the plan.
+    :param options: export settings.
+    :returns: the ``.mod`` text.
+    :raises ExportError: on an empty plan or bad identifiers / settings.
+    """
+    if len(plan) == 0:
+        raise ExportError('cannot export an empty plan')
+    _check_ident(options.module_name, 'module_name')
+    _check_ident(options.trigger_signal, 'trigger_signal')
+    if not options.tool_mass > 0.0:
+        raise ExportError(f'tool_mass must be > 0 kg, got {options.tool_mass}')
+    if not options.transfer_speed > 0.0:
+        raise ExportError(f'transfer_speed must be > 0 m/s, got {options.transfer_speed}')
+    adjust_angles = [r.adjust_angle for r in plan.rings] or [0.1]
+    v_ori_adjust = math.degrees(max(adjust_angles)) / max(plan.adjust_time, 1e-3)
+    lines: List[str] = []
+    add = lines.append
+    add(f'MODULE {options.module_name}')
+    add('    ! Generated by casescan_planner: annular scan path of a conical casing.')
+    add(f'    ! Method {plan.method}; {len(plan.rings)} rings; {len(plan)} poses; '
+        f'Q = {plan.path_length:.4f} m; N = {plan.posture_count}; '
+        f'T = {plan.estimated_duration:.2f} s.')
+    add(f'    ! Scan speed {plan.speed} m/s, posture adjustment {plan.adjust_time} s.')
+    add(f'    ! Trigger output {options.trigger_signal} is high during every scan segment.')
+    cog = np.asarray(options.tool_cog, dtype=float) * 1000.0
+    add('    PERS tooldata tScanner := [TRUE,'
+        + _pose_text(options.tool_position, options.tool_quat)
+        + f',[{_num(options.tool_mass, 3)},[' + ','.join(_num(v, 1) for v in cog)
+        + '],[1,0,0,0],0,0,0]];')
+    add('    PERS wobjdata wCasing := [FALSE,TRUE,"",'
+        + _pose_text(options.wobj_position, options.wobj_quat)
+        + ',[[0,0,0],[1,0,0,0]]];')
+    add(f'    CONST speeddata vScan := {_speed_text(plan.speed * 1000.0, 30.0)};')
+    add(f'    CONST speeddata vAdjust := {_speed_text(plan.speed * 1000.0, v_ori_adjust)};')
+    add(f'    CONST speeddata vTransfer := '
+        f'{_speed_text(options.transfer_speed * 1000.0, 60.0)};')
+    extax = '[9E+09,9E+09,9E+09,9E+09,9E+09,9E+09]'
+    for i in range(len(plan)):
+        add(f'    CONST robtarget p{i:04d} := '
+            + _pose_text(plan.positions[i], plan.quaternions[i])[:-1]
+            + f',[0,0,0,0],{extax}];')
+    add('')
+    add('    PROC main()')
+    add('        ConfL \\Off;')
+    add('        ConfJ \\Off;')
+    add(f'        SetDO {options.trigger_signal}, 0;')
+    add('        MoveJ p0000, vTransfer, fine, tScanner \\WObj:=wCasing;')
+    current_ring = -1
+    for i in range(1, len(plan)):
+        kind = int(plan.kinds[i])
+        ring = int(plan.ring_index[i])
+        if ring != current_ring and kind != RETREAT:
+            r = plan.rings[ring]
+            add(f'        ! Ring {ring}: {r.surface} wall, z = {r.height:.4f} m, '
+                f'{r.postures} postures, gamma {math.degrees(r.deflection_angle):.3f} deg')
+            current_ring = ring
+        if kind == SCAN:
+            add(f'        SetDO {options.trigger_signal}, 1;')
+            add(f'        MoveL p{i:04d}, vScan, fine, tScanner \\WObj:=wCasing;')
+            add(f'        SetDO {options.trigger_signal}, 0;')
+        elif kind == ADJUST:
+            add(f'        MoveL p{i:04d}, vAdjust, fine, tScanner \\WObj:=wCasing;')
+        elif kind == RISE:
+            add(f'        MoveL p{i:04d}, vScan, fine, tScanner \\WObj:=wCasing;')
+        elif kind in (APPROACH, RETREAT):
+            add(f'        MoveL p{i:04d}, vTransfer, fine, tScanner \\WObj:=wCasing;')
+        else:
+            raise ExportError(f'pose {i} has an unknown segment kind {kind}')
+    add(f'        SetDO {options.trigger_signal}, 0;')
+    add('    ENDPROC')
+    add('ENDMODULE')
+    return '\n'.join(lines) + '\n'
+
+
+def poses_csv(plan: ScanPlan) -> str:
+    """Poses as CSV text (header + one row per pose), SI units, workpiece frame.
+
+    Columns: ``index, kind, kind_name, trigger, ring, x, y, z, qx, qy, qz, qw``.
+
+    :param plan: the plan.
+    :returns: CSV text.
+    """
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator='\n')
+    w.writerow(['index', 'kind', 'kind_name', 'trigger', 'ring', 'x', 'y', 'z', 'qx', 'qy',
+                'qz', 'qw'])
+    for i in range(len(plan)):
+        k = int(plan.kinds[i])
+        w.writerow([i, k, KIND_NAMES[k], int(bool(plan.trigger[i])), int(plan.ring_index[i])]
+                   + [f'{v:.9f}' for v in plan.positions[i]]
+                   + [f'{v:.9f}' for v in plan.quaternions[i]])
+    return buf.getvalue()
+
+
+def plan_dict(plan: ScanPlan) -> Dict[str, Any]:
+    """Plan as a JSON-serialisable dict (SI units).
+
+    :param plan: the plan.
+    :returns: dict with method, casing, scanner, totals, rings and poses.
+    """
+    cone = plan.casing.cone
+    sc = plan.scanner
+    return {
+        'frame_id': cone.frame_id,
+        'method': plan.method,
+        'casing': {'bottom_radius': cone.bottom_radius, 'height': cone.height,
+                   'cone_angle': cone.cone_angle, 'wall_thickness': cone.wall_thickness,
+                   'features': len(getattr(plan.casing, 'features', ()))},
+        'scanner': {k: getattr(sc, k) for k in ('standoff', 'standoff_min', 'standoff_max',
+                                                'field_width', 'field_height', 'fan_angle',
+                                                'sector_angle', 'accuracy', 'point_rate')},
+        'speed': plan.speed, 'adjust_time': plan.adjust_time,
+        'scan_length': plan.scan_length, 'rise_length': plan.rise_length,
+        'path_length': plan.path_length, 'posture_count': plan.posture_count,
+        'estimated_duration': plan.estimated_duration,
+        'transfer_length': plan.transfer_length, 'scan_length_eq2': plan.scan_length_eq2,
+        'rings': [{'index': r.index, 'surface': r.surface, 'height': r.height,
+                   'radius': r.radius, 'path_radius': r.path_radius,
+                   'deflection_angle': r.deflection_angle, 'postures': r.postures,
+                   'scan_length': r.scan_length, 'rise_length': r.rise_length,
+                   'first_pose': r.first_pose, 'pose_count': r.pose_count}
+                  for r in plan.rings],
+        'poses': [{'position': [float(v) for v in plan.positions[i]],
+                   'quaternion': [float(v) for v in plan.quaternions[i]],
+                   'kind': KIND_NAMES[int(plan.kinds[i])],
+                   'trigger': bool(plan.trigger[i]), 'ring': int(plan.ring_index[i])}
+                  for i in range(len(plan))],
+        'notes': list(plan.notes),
+    }
+
+
+def poses_json(plan: ScanPlan) -> str:
+    """Plan as JSON text (see :func:`plan_dict`).
+
+    :param plan: the plan.
+    :returns: JSON text.
+    """
+    return json.dumps(plan_dict(plan), indent=1)
+
+
+def write_plan(plan: ScanPlan, path: str, rapid: RapidOptions = RapidOptions()) -> str:
+    """Write a plan to ``path``; the format follows the extension (.mod, .csv, .json).
+
+    :param plan: the plan.
+    :param path: output file.
+    :param rapid: RAPID settings (``.mod``).
+    :returns: the path written.
+    :raises ExportError: on an unknown extension or an unwritable path.
+    """
+    ext = os.path.splitext(path)[1].lower()
+    if ext in ('.mod', '.modx'):
+        text = rapid_module(plan, rapid)
+    elif ext == '.csv':
+        text = poses_csv(plan)
+    elif ext == '.json':
+        text = poses_json(plan)
+    else:
+        raise ExportError(f'unknown export format {ext!r} of {path}: use .mod, .csv or .json')
+    directory = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(directory):
+        raise ExportError(f'export directory does not exist: {directory}')
+    try:
+        with open(path, 'w', encoding='ascii', newline='') as handle:
+            handle.write(text)
+    except OSError as exc:
+        raise ExportError(f'cannot write {path}: {exc}') from exc
+    return path

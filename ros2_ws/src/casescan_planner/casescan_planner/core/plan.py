@@ -1,0 +1,605 @@
+"""Scan plans: the paper's annular path (Eq. 2, 4, 14, 15, 18-20) as an ordered pose list.
+
+Geometry of a ring (workpiece frame, m, rad). The scanner looks along the wall normal at the
+standoff AW, so its path lies in the plane ``z_s = H_i - AW sin(beta)`` (outer; inner:
+``+ AW sin(beta)``) on the offset circle of radius ``rho = R_i + AW cos(beta)`` (outer; inner:
+``R_i - AW cos(beta)``). The ring is the regular ``n``-gon circumscribed about that circle,
+``n = ceil(2 pi / gamma)`` (Eq. 4, 15): side ``k`` touches the circle at azimuth
+``phi_k = 2 pi k / n`` (its midpoint, the standard position of Eq. 7) and is scanned with the
+orientation of that standard position fixed (a linear move); at each vertex the scanner rotates
+in place by ``2 pi / n <= gamma`` (a posture adjustment). The side length is exactly
+``2 rho tan(pi / n)``, so the ring's scan length is ``2 n rho tan(pi / n)``; the paper's Eq. 2
+approximation ``n (R_i + AW) tan(gamma)`` is reported beside it. Along a side the scanner
+deflects at most ``pi / n <= gamma / 2`` from the standard position, inside the paper's
+``gamma`` of Eq. 10, so every laser ray stays in the band (checked in 3D by
+:mod:`casescan_planner.core.check`).
+
+Pose sequence of a ring (each pose is where a motion ends; ``kinds[i]`` is the motion into
+pose ``i``): start at the tangent point ``T_0`` of side 0 (reached by a RISE from the previous
+ring's ``T_0``, a pure translation along the generatrix of length Eq. 12, or by an APPROACH),
+SCAN half a side to vertex ``V_1``, ADJUST, SCAN to ``V_2``, ..., SCAN to ``V_0``, ADJUST back
+to the orientation of side 0, SCAN the last half side to ``T_0``: ``n`` posture adjustments
+and ``n`` sides per ring, ``2 n + 2`` poses. The vertex poses are the Eq. 19-20 composition
+``rot(z, sum gamma_i) trans(...) P_0`` of the ring's start pose.
+
+Plan order: outer rings bottom-up, then inner rings bottom-up (SPEC section 2, paper 3.2).
+Before the first ring an APPROACH (from ``approach_distance`` behind the first pose along the
+viewing axis, or from above the casing for an inner first ring); between the outer and the
+inner set a RETREAT (back off, up above the top rim by ``transfer_clearance``) and an APPROACH
+(over the rim and down inside); a RETREAT up and out at the end.
+
+Scanner optical frame: z toward the surface along the wall normal, x = direction of travel
+of the scan move (counter-clockwise about the workpiece z axis), y = z x x.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Callable, Dict, List, Optional, Sequence, Tuple, Union
+
+import numpy as np
+
+from casescan_planner.core import transforms as tf
+from casescan_planner.core.casing import ConeCasing, MeshCasing
+from casescan_planner.core.field import max_deflection
+from casescan_planner.core.rings import RingLayout, ceil_count, ring_layout
+from casescan_planner.core.scanner import ScannerModel
+from casescan_planner.errors import PlannerError, PlanningError
+
+SCAN = 0
+ADJUST = 1
+RISE = 2
+APPROACH = 3
+RETREAT = 4
+KIND_NAMES = {SCAN: 'scan', ADJUST: 'adjust', RISE: 'rise', APPROACH: 'approach',
+              RETREAT: 'retreat'}
+
+SURFACE_CHOICES = ('outer', 'inner', 'both')
+
+#: The paper's deflection angles (deg) of Tables 3 (before compensation) and 4 (after).
+PAPER_GAMMAS_DEG = {3: (5.8, 6.2, 6.7), 4: (5.5, 6.0, 6.5)}
+
+Casing = Union[ConeCasing, MeshCasing]
+
+
+@dataclass(frozen=True)
+class PlanOptions:
+    """Options of :func:`plan_scan` (SI units).
+
+    :param method: planning method, a key of :data:`METHODS` (``'paper'``, ``'model'``).
+    :param deflection_angles: method ``'paper'``: gamma per ring, rad; one per ring of a
+        surface (used for every planned surface) or one per planned ring (outer then inner).
+    :param deflection_margin: method ``'model'``: subtracted from the Eq. 10 gamma_max, rad.
+    :param compensate_overlap: apply Eq. 16-17.
+    :param surfaces: ``'outer'``, ``'inner'`` or ``'both'``.
+    :param speed: linear scanning speed v, m/s.
+    :param adjust_time: duration of one posture adjustment t, s.
+    :param approach_distance: approach / retreat distance behind the first / last pose along
+        the viewing axis, m.
+    :param transfer_clearance: height of transfers above the top rim, m.
+    :param min_inner_path_radius: inner rings: smallest allowed distance of the scanner path
+        from the casing axis, m (room for the scanner body and the arm).
+    :param check_band: verify in 3D that every laser ray of every scan move hits the wall
+        inside the standoff band (:func:`casescan_planner.core.check.check_band`).
+    """
+
+    method: str = 'paper'
+    deflection_angles: Tuple[float, ...] = tuple(math.radians(g) for g in PAPER_GAMMAS_DEG[4])
+    deflection_margin: float = 0.0
+    compensate_overlap: bool = True
+    surfaces: str = 'outer'
+    speed: float = 0.04
+    adjust_time: float = 0.5
+    approach_distance: float = 0.15
+    transfer_clearance: float = 0.25
+    min_inner_path_radius: float = 0.05
+    check_band: bool = True
+
+    def validate(self) -> None:
+        """Check the options.
+
+        :raises PlanningError: naming the bad option and what is allowed.
+        """
+        if self.method not in METHODS:
+            raise PlanningError(f'plan.method must be one of {sorted(METHODS)}, got '
+                                f'{self.method!r}')
+        if self.surfaces not in SURFACE_CHOICES:
+            raise PlanningError(f'plan.surfaces must be one of {SURFACE_CHOICES}, got '
+                                f'{self.surfaces!r}')
+        for name, lo, hi in (('speed', 1e-4, 2.0), ('adjust_time', 0.0, 60.0),
+                             ('deflection_margin', 0.0, math.radians(30.0)),
+                             ('approach_distance', 0.0, 2.0), ('transfer_clearance', 0.0, 5.0),
+                             ('min_inner_path_radius', 0.0, 5.0)):
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise PlanningError(f'{name} must be a finite number, got {value!r}')
+            if not lo <= value <= hi:
+                raise PlanningError(f'{name} must be in [{lo}, {hi}], got {value}')
+        for g in self.deflection_angles:
+            if not isinstance(g, (int, float)) or not math.isfinite(g):
+                raise PlanningError(f'plan.deflection_angles must be finite numbers, got {g!r}')
+            if not math.radians(0.1) <= g <= math.radians(90.0):
+                raise PlanningError('plan.deflection_angles must each be in [0.1, 90] deg = '
+                                    f'[0.001745, 1.5708] rad, got {g} rad '
+                                    f'({math.degrees(g):.3f} deg)')
+
+
+def paper_options(table: int = 4, **overrides: object) -> PlanOptions:
+    """Options reproducing the paper's Table 3 (before) or Table 4 (after compensation).
+
+    :param table: 3 or 4.
+    :param overrides: further :class:`PlanOptions` fields.
+    :returns: method ``'paper'``, the printed gammas, compensation off (3) or on (4),
+        v = 0.04 m/s, t = 0.5 s, outer wall.
+    :raises PlanningError: on another table number.
+    """
+    if table not in PAPER_GAMMAS_DEG:
+        raise PlanningError(f'paper table must be 3 or 4, got {table!r}')
+    opts = PlanOptions(method='paper',
+                       deflection_angles=tuple(math.radians(g) for g in PAPER_GAMMAS_DEG[table]),
+                       compensate_overlap=(table == 4), surfaces='outer', speed=0.04,
+                       adjust_time=0.5)
+    return replace(opts, **overrides) if overrides else opts
+
+
+@dataclass
+class Ring:
+    """One ring of the plan (fields of ``casescan_msgs/ScanRing`` plus planning detail).
+
+    :param index: ring number in scan order, 0-based.
+    :param surface: ``'outer'`` or ``'inner'``.
+    :param height: wall line height H_i (or H_iv), m.
+    :param radius: wall radius at that height (R_i or R_iv), m.
+    :param path_radius: radius of the offset circle the polygon is circumscribed about,
+        ``radius +/- standoff cos(beta)``, m (horizontal, at the scanner's height).
+    :param deflection_angle: gamma of the ring (the method's value), rad.
+    :param postures: n = ceil(2 pi / gamma) posture adjustments = polygon sides.
+    :param scan_length: exact scan length of the polygon, ``2 n rho tan(pi / n)``, m.
+    :param rise_length: rise into this ring along the generatrix (Eq. 12), m; 0 first.
+    :param first_pose: index of the ring's first pose in the plan.
+    :param pose_count: number of poses of the ring.
+    :param scanner_height: z of the scanner path, m.
+    :param adjust_angle: rotation of each posture adjustment, ``2 pi / n``, rad.
+    :param gamma_max: the largest gamma of the field model for this ring (Eq. 10), rad.
+    :param scan_length_eq2: the paper's Eq. 2, ``n (R_i +/- AW) tan(gamma)``, m.
+    """
+
+    index: int
+    surface: str
+    height: float
+    radius: float
+    path_radius: float
+    deflection_angle: float
+    postures: int
+    scan_length: float
+    rise_length: float
+    first_pose: int
+    pose_count: int
+    scanner_height: float = 0.0
+    adjust_angle: float = 0.0
+    gamma_max: float = 0.0
+    scan_length_eq2: float = 0.0
+
+
+@dataclass
+class ScanPlan:
+    """A complete scan plan in the workpiece frame.
+
+    :param positions: ``(N, 3)`` scanner TCP positions, m.
+    :param quaternions: ``(N, 4)`` scanner orientations (x, y, z, w), ``w >= 0``.
+    :param kinds: ``(N,)`` uint8 kind of the motion into each pose (SCAN, ADJUST, RISE,
+        APPROACH, RETREAT); pose 0 is APPROACH.
+    :param trigger: ``(N,)`` bool, scanner trigger high during the motion into the pose.
+    :param ring_index: ``(N,)`` int, ring of each pose (approach/retreat poses: the ring they
+        lead into or come from).
+    :param positioner_yaw: ``(N,)`` positioner yaw per pose, rad, or None (not moving).
+    :param rings: the rings in scan order.
+    :param scan_length: sum of the scan moves, m.
+    :param rise_length: sum of the rises, m.
+    :param path_length: Q = scan + rise (Eq. 14), m; approach/retreat not included.
+    :param posture_count: N = sum of n_i (Eq. 15).
+    :param estimated_duration: T = Q / v + N t (Eq. 18), s.
+    :param speed: v, m/s.
+    :param adjust_time: t, s.
+    :param method: method name.
+    :param casing: the casing planned for.
+    :param scanner: the scanner model.
+    :param transfer_length: approach, retreat and transfer motion, m (not in Q).
+    :param scan_length_eq2: sum of the paper's Eq. 2 ring lengths, m.
+    :param options: the options used.
+    :param notes: remarks (e.g. units converted when loading a mesh).
+    """
+
+    positions: np.ndarray
+    quaternions: np.ndarray
+    kinds: np.ndarray
+    trigger: np.ndarray
+    ring_index: np.ndarray
+    positioner_yaw: Optional[np.ndarray]
+    rings: List[Ring]
+    scan_length: float
+    rise_length: float
+    path_length: float
+    posture_count: int
+    estimated_duration: float
+    speed: float
+    adjust_time: float
+    method: str
+    casing: Casing
+    scanner: ScannerModel
+    transfer_length: float = 0.0
+    scan_length_eq2: float = 0.0
+    options: Optional[PlanOptions] = None
+    notes: Tuple[str, ...] = field(default_factory=tuple)
+
+    def __len__(self) -> int:
+        """Return the number of poses."""
+        return int(self.positions.shape[0])
+
+    @property
+    def rotations(self) -> np.ndarray:
+        """``(N, 3, 3)`` scanner orientation matrices (columns: x, y, z axes)."""
+        return tf.matrix_from_quat(self.quaternions)
+
+    def segment_lengths(self) -> np.ndarray:
+        """Length of the translation into each pose, m (``(N,)``, 0 for pose 0)."""
+        d = np.linalg.norm(np.diff(self.positions, axis=0), axis=1)
+        return np.concatenate([[0.0], d])
+
+    def summary(self) -> str:
+        """Human readable one-line summary."""
+        return (f'{self.method}: {len(self.rings)} rings, {len(self)} poses, Q = '
+                f'{self.path_length:.4f} m (scan {self.scan_length:.4f} + rise '
+                f'{self.rise_length:.4f}), N = {self.posture_count}, T = '
+                f'{self.estimated_duration:.2f} s')
+
+
+# ---------------------------------------------------------------------- building blocks
+def _cone_of(casing: Casing) -> ConeCasing:
+    """Return the parametric cone of a casing (a MeshCasing's fitted cone).
+
+    :param casing: the casing.
+    :returns: the cone.
+    :raises PlanningError: if it is not a casing.
+    """
+    cone = getattr(casing, 'cone', None)
+    if not isinstance(cone, ConeCasing):
+        raise PlanningError(f'casing must be a ConeCasing or MeshCasing, got '
+                            f'{type(casing).__name__}')
+    return cone
+
+
+@dataclass(frozen=True)
+class RingSpec:
+    """A ring to build: wall, heights and radii before the deflection angle is chosen.
+
+    :param surface: ``'outer'`` or ``'inner'``.
+    :param height: wall line height, m.
+    :param radius: wall radius at that height, m.
+    :param rise: Eq. 12 rise into the ring (0 for the first of a surface), m.
+    """
+
+    surface: str
+    height: float
+    radius: float
+    rise: float
+
+
+def ring_specs(casing: Casing, scanner: ScannerModel, options: PlanOptions
+               ) -> Tuple[List[RingSpec], RingLayout]:
+    """Rings to scan, in scan order (outer bottom-up, then inner bottom-up).
+
+    :param casing: casing.
+    :param scanner: scanner.
+    :param options: options (surfaces, compensation).
+    :returns: ``(specs, layout)`` with the outer-wall layout of Eq. 3, 11, 16, 17.
+    """
+    cone = _cone_of(casing)
+    layout = ring_layout(cone.bottom_radius, cone.height, cone.cone_angle, scanner,
+                         options.compensate_overlap)
+    surfaces = ['outer', 'inner'] if options.surfaces == 'both' else [options.surfaces]
+    specs: List[RingSpec] = []
+    for surface in surfaces:
+        radii = cone.surface_radius(surface, layout.heights)
+        for k in range(layout.count):
+            specs.append(RingSpec(surface, float(layout.heights[k]), float(radii[k]),
+                                  float(layout.rises[k])))
+    return specs, layout
+
+
+def _frame(surface: str, cone_angle: float, phi: np.ndarray) -> np.ndarray:
+    """Scanner orientations looking along the wall normal at azimuths ``phi``.
+
+    :param surface: ``'outer'`` or ``'inner'``.
+    :param cone_angle: beta, rad.
+    :param phi: ``(K,)`` azimuths of the tangent points, rad.
+    :returns: ``(K, 3, 3)`` rotation matrices, columns x (travel, CCW), y = z x x, z (view).
+    """
+    cb, sb = math.cos(cone_angle), math.sin(cone_angle)
+    er = np.column_stack([np.cos(phi), np.sin(phi), np.zeros_like(phi)])
+    et = np.column_stack([-np.sin(phi), np.cos(phi), np.zeros_like(phi)])
+    ez = np.array([0.0, 0.0, 1.0])
+    if surface == 'outer':
+        zax = -cb * er + sb * ez
+    else:
+        zax = cb * er - sb * ez
+    yax = np.cross(zax, et)
+    return np.stack([et, yax, zax], axis=2)
+
+
+def build_ring(spec: RingSpec, gamma: float, cone_angle: float, scanner: ScannerModel,
+               index: int, first_pose: int, gamma_max: float = 0.0
+               ) -> Tuple[Ring, np.ndarray, np.ndarray, np.ndarray]:
+    """Poses of one ring (see the module docstring for the sequence).
+
+    :param spec: the ring's wall, height and radius.
+    :param gamma: deflection angle, rad.
+    :param cone_angle: beta, rad.
+    :param scanner: scanner (standoff).
+    :param index: ring index in the plan.
+    :param first_pose: index of the ring's first pose in the plan.
+    :param gamma_max: the field model's bound, rad (informative).
+    :returns: ``(ring, positions (2n+2, 3), rotations (2n+2, 3, 3), kinds (2n+2,))``; the
+        first pose's kind is RISE and is replaced by the caller for the first ring of a set.
+    :raises PlanningError: on a non-positive path radius.
+    """
+    aw = scanner.standoff
+    cb, sb = math.cos(cone_angle), math.sin(cone_angle)
+    sign = 1.0 if spec.surface == 'outer' else -1.0
+    rho = spec.radius + sign * aw * cb
+    z_s = spec.height - sign * aw * sb
+    if rho <= 0.0:
+        raise PlanningError(f'ring {index} ({spec.surface}): the scanner path radius '
+                            f'{rho:.4f} m is not positive')
+    n = ceil_count(2.0 * math.pi / gamma)
+    if n < 3:
+        raise PlanningError(f'ring {index}: deflection angle {math.degrees(gamma):.2f} deg '
+                            'gives fewer than 3 sides; use gamma <= 120 deg')
+    step = 2.0 * math.pi / n
+    half = math.tan(0.5 * step) * rho
+    # Eq. 19-20: the vertex poses are rot(z, k step) applied to the side-0 frame.
+    phi = step * np.arange(n + 1)
+    frames = _frame(spec.surface, cone_angle, phi)             # side k orientation
+    vert_phi = step * (np.arange(1, n + 1) - 0.5)              # vertex V_k, k = 1..n
+    vr = rho / math.cos(0.5 * step)
+    verts = np.column_stack([vr * np.cos(vert_phi), vr * np.sin(vert_phi),
+                             np.full(n, z_s)])
+    start = np.array([rho, 0.0, z_s])
+    count = 2 * n + 2
+    pos = np.empty((count, 3))
+    rot = np.empty((count, 3, 3))
+    kinds = np.empty(count, dtype=np.uint8)
+    pos[0], rot[0], kinds[0] = start, frames[0], RISE
+    # Pose 2k+1: SCAN to V_{k+1} with side-k orientation; pose 2k+2: ADJUST to side k+1.
+    pos[1:2 * n + 1:2] = verts
+    rot[1:2 * n + 1:2] = frames[:n]
+    kinds[1:2 * n + 1:2] = SCAN
+    pos[2:2 * n + 2:2] = verts
+    rot[2:2 * n + 2:2] = frames[1:n + 1]
+    kinds[2:2 * n + 2:2] = ADJUST
+    pos[-1], rot[-1], kinds[-1] = start, frames[0], SCAN
+    side = 2.0 * half
+    ring = Ring(index=index, surface=spec.surface, height=spec.height, radius=spec.radius,
+                path_radius=rho, deflection_angle=float(gamma), postures=n,
+                scan_length=n * side, rise_length=spec.rise, first_pose=first_pose,
+                pose_count=count, scanner_height=z_s, adjust_angle=step,
+                gamma_max=float(gamma_max),
+                scan_length_eq2=n * (spec.radius + sign * aw) * math.tan(gamma))
+    return ring, pos, rot, kinds
+
+
+def assemble_plan(casing: Casing, scanner: ScannerModel, options: PlanOptions,
+                  specs: Sequence[RingSpec], gammas: Sequence[float],
+                  gamma_max: Optional[Sequence[float]] = None, method: str = '') -> ScanPlan:
+    """Build the full plan from rings and their deflection angles (approach ... retreat).
+
+    :param casing: casing.
+    :param scanner: scanner.
+    :param options: options.
+    :param specs: rings in scan order.
+    :param gammas: deflection angle per ring, rad.
+    :param gamma_max: field-model bound per ring, rad (informative).
+    :param method: method name recorded in the plan.
+    :returns: the plan (band not yet checked).
+    :raises PlanningError: on inconsistent inputs or infeasible inner rings.
+    """
+    cone = _cone_of(casing)
+    if len(gammas) != len(specs):
+        raise PlanningError(f'{len(gammas)} deflection angles for {len(specs)} rings')
+    beta = cone.cone_angle
+    top = cone.height + options.transfer_clearance
+    positions: List[np.ndarray] = []
+    rotations: List[np.ndarray] = []
+    kinds: List[np.ndarray] = []
+    ring_of: List[np.ndarray] = []
+    rings: List[Ring] = []
+    count = 0
+
+    def add(p: np.ndarray, r: np.ndarray, k: int, ring: int) -> None:
+        nonlocal count
+        positions.append(np.atleast_2d(p))
+        rotations.append(r.reshape(-1, 3, 3))
+        kinds.append(np.full(positions[-1].shape[0], k, dtype=np.uint8))
+        ring_of.append(np.full(positions[-1].shape[0], ring, dtype=np.int64))
+        count += positions[-1].shape[0]
+
+    prev_surface = ''
+    for idx, (spec, gamma) in enumerate(zip(specs, gammas)):
+        gmax = float(gamma_max[idx]) if gamma_max is not None else 0.0
+        first_of_set = spec.surface != prev_surface
+        if spec.surface == 'inner':
+            rho = spec.radius - scanner.standoff * math.cos(beta)
+            if rho < options.min_inner_path_radius:
+                raise PlanningError(
+                    f'inner ring {idx} at z = {spec.height:.4f} m: the scanner path radius '
+                    f'{rho:.4f} m (inner wall radius {spec.radius:.4f} m - standoff '
+                    f'{scanner.standoff} m cos(beta)) is below min_inner_path_radius '
+                    f'{options.min_inner_path_radius} m: the scanner does not fit inside')
+        if first_of_set:
+            spec = replace(spec, rise=0.0)
+        # Lead-in of a surface set.
+        ring, pos, rot, knd = build_ring(spec, gamma, beta, scanner, idx, 0, gmax)
+        if first_of_set:
+            if prev_surface:
+                # Leave the previous set: back off and go up above the top rim.
+                last_p = positions[-1][-1]
+                last_r = rotations[-1][-1]
+                back = last_p - options.approach_distance * last_r[:, 2]
+                add(back, last_r, RETREAT, idx - 1)
+                add(np.array([back[0], back[1], max(top, back[2])]), last_r, RETREAT, idx - 1)
+            if spec.surface == 'outer':
+                behind = pos[0] - options.approach_distance * rot[0][:, 2]
+                if count == 0:
+                    add(behind, rot[0], APPROACH, idx)
+                else:
+                    add(np.array([behind[0], behind[1], max(top, behind[2])]), rot[0],
+                        APPROACH, idx)
+                    add(behind, rot[0], APPROACH, idx)
+            else:
+                add(np.array([pos[0][0], pos[0][1], max(top, pos[0][2])]), rot[0], APPROACH,
+                    idx)
+            knd = knd.copy()
+            knd[0] = APPROACH
+        ring.first_pose = count
+        add(pos, rot, 0, idx)
+        kinds[-1] = knd
+        rings.append(ring)
+        prev_surface = spec.surface
+    # Final retreat.
+    last_p, last_r = positions[-1][-1], rotations[-1][-1]
+    if prev_surface == 'outer':
+        back = last_p - options.approach_distance * last_r[:, 2]
+        add(back, last_r, RETREAT, len(rings) - 1)
+        add(np.array([back[0], back[1], max(top, back[2])]), last_r, RETREAT, len(rings) - 1)
+    else:
+        add(np.array([last_p[0], last_p[1], max(top, last_p[2])]), last_r, RETREAT,
+            len(rings) - 1)
+    P = np.vstack(positions)
+    R = np.concatenate(rotations, axis=0)
+    K = np.concatenate(kinds)
+    ring_index = np.concatenate(ring_of)
+    Q_scan = float(sum(r.scan_length for r in rings))
+    Q_rise = float(sum(r.rise_length for r in rings))
+    seg = np.concatenate([[0.0], np.linalg.norm(np.diff(P, axis=0), axis=1)])
+    transfer = float(seg[(K == APPROACH) | (K == RETREAT)].sum())
+    n_total = int(sum(r.postures for r in rings))
+    Q = Q_scan + Q_rise
+    duration = Q / options.speed + n_total * options.adjust_time
+    notes = tuple(getattr(casing, 'notes', ()))
+    return ScanPlan(positions=P, quaternions=tf.quat_from_matrix(R), kinds=K,
+                    trigger=K == SCAN, ring_index=ring_index, positioner_yaw=None,
+                    rings=rings, scan_length=Q_scan, rise_length=Q_rise, path_length=Q,
+                    posture_count=n_total, estimated_duration=duration, speed=options.speed,
+                    adjust_time=options.adjust_time, method=method or options.method,
+                    casing=casing, scanner=scanner, transfer_length=transfer,
+                    scan_length_eq2=float(sum(r.scan_length_eq2 for r in rings)),
+                    options=options, notes=notes)
+
+
+# ---------------------------------------------------------------------- methods
+def _gamma_bounds(specs: Sequence[RingSpec], scanner: ScannerModel) -> List[float]:
+    """Field-model gamma_max of every ring (Eq. 10 outer, whole-fan check inner).
+
+    :param specs: rings.
+    :param scanner: scanner.
+    :returns: gamma_max per ring, rad.
+    """
+    return [max_deflection(s.radius, scanner, s.surface) for s in specs]
+
+
+def _method_paper(casing: Casing, scanner: ScannerModel, options: PlanOptions) -> ScanPlan:
+    """Plan with method ``'paper'``: the deflection angles are given per ring.
+
+    :param casing: casing.
+    :param scanner: scanner.
+    :param options: options (``deflection_angles``).
+    :returns: the plan.
+    :raises PlanningError: if the number of angles does not match the rings.
+    """
+    specs, layout = ring_specs(casing, scanner, options)
+    given = list(options.deflection_angles)
+    per_surface = layout.count
+    if len(given) == len(specs):
+        gammas = given
+    elif len(given) == per_surface:
+        gammas = given * (len(specs) // per_surface)
+    else:
+        raise PlanningError(
+            f"method 'paper' needs one deflection angle per ring: this casing has "
+            f'{per_surface} rings per surface ({len(specs)} planned), got {len(given)} '
+            'angles in plan.deflection_angles')
+    bounds = [math.nan] * len(specs)
+    try:
+        bounds = _gamma_bounds(specs, scanner)
+    except PlannerError:
+        pass  # informative only for 'paper'; the 3D band check decides feasibility
+    return assemble_plan(casing, scanner, options, specs, gammas, bounds, 'paper')
+
+
+def _method_model(casing: Casing, scanner: ScannerModel, options: PlanOptions) -> ScanPlan:
+    """Plan with method ``'model'``: gamma of each ring = gamma_max - margin (Eq. 10).
+
+    :param casing: casing.
+    :param scanner: scanner.
+    :param options: options (``deflection_margin``).
+    :returns: the plan.
+    :raises PlanningError: if the margin leaves no positive deflection.
+    """
+    specs, _ = ring_specs(casing, scanner, options)
+    bounds = _gamma_bounds(specs, scanner)
+    gammas = []
+    for k, g in enumerate(bounds):
+        value = g - options.deflection_margin
+        if value < math.radians(0.5):
+            raise PlanningError(
+                f'ring {k}: gamma_max {math.degrees(g):.3f} deg minus the margin '
+                f'{math.degrees(options.deflection_margin):.3f} deg leaves less than 0.5 deg')
+        gammas.append(value)
+    return assemble_plan(casing, scanner, options, specs, gammas, bounds, 'model')
+
+
+PlanMethod = Callable[[Casing, ScannerModel, PlanOptions], ScanPlan]
+
+#: Registry of planning methods: name -> function(casing, scanner, options) -> ScanPlan.
+#: Other modules add methods (e.g. ``'optimized'``) with :func:`register_method`.
+METHODS: Dict[str, PlanMethod] = {'paper': _method_paper, 'model': _method_model}
+
+
+def register_method(name: str, function: PlanMethod) -> None:
+    """Add a planning method to :data:`METHODS`.
+
+    :param name: method name (as in ``PlanOptions.method`` and ``ScanPlan.method``).
+    :param function: ``function(casing, scanner, options) -> ScanPlan``; it may use
+        :func:`ring_specs`, :func:`build_ring` and :func:`assemble_plan`.
+    :raises PlanningError: on an empty name or a non-callable.
+    """
+    if not name or not callable(function):
+        raise PlanningError('register_method needs a name and a callable')
+    METHODS[name] = function
+
+
+def plan_scan(casing: Casing, scanner: ScannerModel, options: Optional[PlanOptions] = None
+              ) -> ScanPlan:
+    """Plan the scan of a casing.
+
+    :param casing: :class:`ConeCasing` or :class:`MeshCasing` (its fitted cone is used).
+    :param scanner: scanner model.
+    :param options: options; default :class:`PlanOptions` (Table 4 of the paper).
+    :returns: the plan, band-checked in 3D when ``options.check_band``.
+    :raises PlannerError: (a subclass) with a message that says what is wrong.
+    """
+    from casescan_planner.core.check import check_band
+
+    options = options or PlanOptions()
+    if not isinstance(options, PlanOptions):
+        raise PlanningError(f'options must be PlanOptions, got {type(options).__name__}')
+    if not isinstance(scanner, ScannerModel):
+        raise PlanningError(f'scanner must be a ScannerModel, got {type(scanner).__name__}')
+    _cone_of(casing)
+    options.validate()
+    plan = METHODS[options.method](casing, scanner, options)
+    if options.check_band:
+        report = check_band(plan)
+        if not report.ok:
+            raise PlanningError(report.message)
+    return plan

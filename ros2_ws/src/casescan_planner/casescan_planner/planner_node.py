@@ -1,0 +1,299 @@
+"""Planner node ``casescan_planner``: plans the scan from its parameters and publishes it.
+
+Publishes (transient local + reliable, depth 1) ``scan_path`` (geometry_msgs/PoseArray),
+``scan_plan`` (casescan_msgs/ScanPlan) and ``scan_path_markers``
+(visualization_msgs/MarkerArray); serves ``plan_scan`` (casescan_msgs/srv/PlanScan).
+Every parameter set is validated by planning with the new values; a set that cannot be
+planned is rejected with the planner's message and the last good plan stays published.
+
+A ``plan_scan`` request with ``publish = true`` makes its plan the current one (published on
+the topics); the node's parameters are not changed by it. Request fields left at their
+zero/empty defaults take the node's current values: an all-zero ``casing`` (and no
+``mesh_file``), an all-zero ``scanner``, ``method`` / ``surfaces`` '', ``speed`` 0 (then also
+``adjust_time``), empty ``deflection_angles``.
+"""
+from __future__ import annotations
+
+import math
+import sys
+from typing import Any, Dict, List, Optional, Tuple
+
+import rclpy
+from casescan_msgs.msg import ScanPlan as ScanPlanMsg
+from casescan_msgs.srv import PlanScan
+from geometry_msgs.msg import PoseArray
+from rcl_interfaces.msg import (FloatingPointRange, ParameterDescriptor, ParameterType,
+                                SetParametersResult)
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from visualization_msgs.msg import MarkerArray
+
+from casescan_planner.conversions import (casing_from_msg, casing_msg_is_empty,
+                                          options_from_request, plan_markers,
+                                          plan_to_msg, plan_to_pose_array, scanner_from_msg,
+                                          scanner_msg_is_empty)
+from casescan_planner.core.casing import casing_from_parameters, casing_summary
+from casescan_planner.core.export import write_plan
+from casescan_planner.core.plan import (PAPER_GAMMAS_DEG, PlanOptions, ScanPlan, plan_scan)
+from casescan_planner.core.scanner import ScannerModel
+from casescan_planner.errors import PlannerError
+
+_DEG = math.pi / 180.0
+
+# name: (default, description, (from, to) or None)
+_PARAMS: Dict[str, Tuple[Any, str, Optional[Tuple[float, float]]]] = {
+    'casing.bottom_radius': (0.425, 'Outer radius R0 at the bottom rim, m', (0.01, 20.0)),
+    'casing.height': (0.60, 'Axial height H, m', (0.01, 20.0)),
+    'casing.cone_angle': (math.atan(1.0 / 8.0), 'Cone half-angle beta, rad (< 80 deg)',
+                          (0.0, 80.0 * _DEG)),
+    'casing.wall_thickness': (0.004, 'Nominal wall thickness normal to the wall, m',
+                              (0.0001, 0.5)),
+    'casing.mesh_file': ('', 'Mesh of the real part (STL/OBJ/PLY, workpiece frame); '
+                         "'' = parametric cone", None),
+    'casing.with_features': (True, 'Parametric cone: add the milled pockets, ribs, bosses',
+                             None),
+    'scanner.standoff': (0.30, 'Best working distance AW, m', (0.01, 5.0)),
+    'scanner.standoff_min': (0.20, 'Nearest measurable ray length, m', (0.0, 5.0)),
+    'scanner.standoff_max': (0.40, 'Farthest measurable ray length, m', (0.01, 5.0)),
+    'scanner.field_width': (0.25, 'Transverse field width at the standoff, m', (0.001, 5.0)),
+    'scanner.field_height': (0.275, 'Vertical field height at the standoff (ring pitch), m',
+                             (0.001, 5.0)),
+    'scanner.fan_angle': (45.0 * _DEG, 'Transverse fan angle alpha, rad', (0.001, 2.96)),
+    'scanner.sector_angle': (50.0 * _DEG, 'Vertical sector angle theta, rad', (0.001, 2.96)),
+    'motion.speed': (0.04, 'Linear scanning speed v, m/s', (0.0001, 2.0)),
+    'motion.adjust_time': (0.5, 'Duration of one posture adjustment t, s', (0.0, 60.0)),
+    'plan.method': ('paper', "Planning method: 'paper' (gamma per ring) or 'model' (Eq. 10)",
+                    None),
+    'plan.deflection_angles': ([g * _DEG for g in PAPER_GAMMAS_DEG[4]],
+                               "Method 'paper': deflection angle per ring, rad", None),
+    'plan.deflection_margin': (0.0, "Method 'model': margin below gamma_max, rad",
+                               (0.0, 30.0 * _DEG)),
+    'plan.compensate_overlap': (True, 'Repeated-area compensation (paper Eq. 16-17)', None),
+    'plan.surfaces': ('both', "Walls to scan: 'outer', 'inner' or 'both'", None),
+    'frame_id': ('workpiece', 'Frame of the plan (the workpiece frame)', None),
+    'export.rapid_file': ('', "Write the plan to this file on every replan (.mod RAPID, .csv, "
+                          ".json); '' = off", None),
+}
+
+
+def _qos() -> QoSProfile:
+    """Return the latched QoS of the plan topics (reliable, transient local, depth 1)."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def _descriptor(name: str, default: Any, text: str,
+                bounds: Optional[Tuple[float, float]]) -> ParameterDescriptor:
+    """Build the parameter descriptor of one planner parameter.
+
+    :returns: the descriptor (with a floating point range for bounded numbers).
+    """
+    desc = ParameterDescriptor(name=name, description=text)
+    if isinstance(default, bool):
+        desc.type = ParameterType.PARAMETER_BOOL
+    elif isinstance(default, float):
+        desc.type = ParameterType.PARAMETER_DOUBLE
+    elif isinstance(default, str):
+        desc.type = ParameterType.PARAMETER_STRING
+    elif isinstance(default, list):
+        desc.type = ParameterType.PARAMETER_DOUBLE_ARRAY
+    if bounds is not None:
+        desc.floating_point_range = [FloatingPointRange(from_value=float(bounds[0]),
+                                                        to_value=float(bounds[1]),
+                                                        step=0.0)]
+    return desc
+
+
+def plan_from_values(values: Dict[str, Any]) -> ScanPlan:
+    """Plan from a full set of planner parameter values (ROS-free; used by the node).
+
+    :param values: parameter name -> value for every name of the planner's parameters.
+    :returns: the plan.
+    :raises PlannerError: on invalid values or an infeasible plan.
+    """
+    casing = casing_from_parameters(
+        float(values['casing.bottom_radius']), float(values['casing.height']),
+        float(values['casing.cone_angle']), float(values['casing.wall_thickness']),
+        mesh_file=str(values['casing.mesh_file']),
+        with_features=bool(values['casing.with_features']),
+        frame_id=str(values['frame_id']) or 'workpiece')
+    scanner = ScannerModel(
+        standoff=float(values['scanner.standoff']),
+        standoff_min=float(values['scanner.standoff_min']),
+        standoff_max=float(values['scanner.standoff_max']),
+        field_width=float(values['scanner.field_width']),
+        field_height=float(values['scanner.field_height']),
+        fan_angle=float(values['scanner.fan_angle']),
+        sector_angle=float(values['scanner.sector_angle']))
+    options = PlanOptions(method=str(values['plan.method']),
+                          deflection_angles=tuple(float(g) for g in
+                                                  values['plan.deflection_angles']),
+                          deflection_margin=float(values['plan.deflection_margin']),
+                          compensate_overlap=bool(values['plan.compensate_overlap']),
+                          surfaces=str(values['plan.surfaces']),
+                          speed=float(values['motion.speed']),
+                          adjust_time=float(values['motion.adjust_time']))
+    plan = plan_scan(casing, scanner, options)
+    if values.get('export.rapid_file'):
+        write_plan(plan, str(values['export.rapid_file']))
+    return plan
+
+
+class PlannerNode(Node):
+    """The ``casescan_planner`` node (see the module docstring)."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        """Declare parameters, plan with them, and set up topics and the service.
+
+        :raises PlannerError: if the initial parameters cannot be planned.
+        """
+        super().__init__('casescan_planner', **kwargs)
+        for name, (default, text, bounds) in _PARAMS.items():
+            self.declare_parameter(name, default, _descriptor(name, default, text, bounds))
+        qos = _qos()
+        self._pub_path = self.create_publisher(PoseArray, 'scan_path', qos)
+        self._pub_plan = self.create_publisher(ScanPlanMsg, 'scan_plan', qos)
+        self._pub_markers = self.create_publisher(MarkerArray, 'scan_path_markers', qos)
+        self._plan: Optional[ScanPlan] = None
+        self._frame = str(self.get_parameter('frame_id').value)
+        try:
+            self._options = PlanOptions()
+            plan = plan_from_values(self._values())
+        except PlannerError as exc:
+            self.get_logger().error(f'initial parameters cannot be planned: {exc}')
+            raise
+        self._set_current(plan, self._frame)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._srv = self.create_service(PlanScan, 'plan_scan', self._on_plan_scan)
+
+    # ------------------------------------------------------------------ state
+    def _values(self, overrides: Optional[List[Parameter]] = None) -> Dict[str, Any]:
+        """Return the current parameter values with ``overrides`` applied.
+
+        :param overrides: parameters about to be set.
+        :returns: name -> value.
+        """
+        values = {name: self.get_parameter(name).value for name in _PARAMS}
+        for p in overrides or []:
+            if p.name in values:
+                values[p.name] = p.value
+        return values
+
+    def _set_current(self, plan: ScanPlan, frame: str) -> None:
+        """Make ``plan`` the current plan and publish it on the three topics.
+
+        :param plan: the plan.
+        :param frame: frame id of the messages.
+        """
+        self._plan = plan
+        if plan.options is not None:
+            self._options = plan.options
+        stamp = self.get_clock().now().to_msg()
+        self._pub_plan.publish(plan_to_msg(plan, stamp, frame))
+        self._pub_path.publish(plan_to_pose_array(plan, stamp, frame))
+        self._pub_markers.publish(plan_markers(plan, stamp, frame))
+        self.get_logger().info(f'published plan: {plan.summary()}; casing '
+                               f'{casing_summary(plan.casing)}')
+
+    @property
+    def plan(self) -> Optional[ScanPlan]:
+        """The current plan."""
+        return self._plan
+
+    # -------------------------------------------------------------- callbacks
+    def _on_set_parameters(self, params: List[Parameter]) -> SetParametersResult:
+        """Validate a parameter set by planning with it; publish the new plan if it works.
+
+        :param params: the parameters being set.
+        :returns: success, or failure with the planner's reason.
+        """
+        for p in params:
+            if p.name not in _PARAMS:
+                continue
+            default = _PARAMS[p.name][0]
+            if isinstance(default, float) and not math.isfinite(float(p.value)):
+                return SetParametersResult(successful=False,
+                                           reason=f'{p.name} must be finite, got {p.value}')
+        try:
+            values = self._values(params)
+            plan = plan_from_values(values)
+        except PlannerError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        except Exception as exc:  # never let a bad set crash the node
+            return SetParametersResult(successful=False,
+                                       reason=f'{type(exc).__name__}: {exc}')
+        self._frame = str(values['frame_id']) or 'workpiece'
+        self._set_current(plan, self._frame)
+        return SetParametersResult(successful=True, reason='')
+
+    def _on_plan_scan(self, request: PlanScan.Request, response: PlanScan.Response
+                      ) -> PlanScan.Response:
+        """Plan for the request's casing, scanner and options; never raises.
+
+        :param request: the request.
+        :param response: the response to fill.
+        :returns: the response (success + message + plan).
+        """
+        try:
+            current = self._plan
+            if casing_msg_is_empty(request.casing):
+                if current is None:
+                    raise PlannerError('no current casing and the request has none')
+                casing = current.casing
+            else:
+                casing = casing_from_msg(request.casing, self._frame)
+            if scanner_msg_is_empty(request.scanner):
+                if current is None:
+                    raise PlannerError('no current scanner and the request has none')
+                scanner = current.scanner
+            else:
+                scanner = scanner_from_msg(request.scanner)
+            options = options_from_request(request, self._options)
+            plan = plan_scan(casing, scanner, options)
+            frame = request.casing.frame_id or self._frame
+            response.plan = plan_to_msg(plan, self.get_clock().now().to_msg(), frame)
+            response.success = True
+            response.message = plan.summary() + ''.join(f'; {n}' for n in plan.notes)
+            if request.publish:
+                self._set_current(plan, frame)
+                response.message += '; published'
+        except PlannerError as exc:
+            response.success = False
+            response.message = str(exc)
+            response.plan = ScanPlanMsg()
+        except Exception as exc:  # a request must never crash the node
+            response.success = False
+            response.message = f'internal error: {type(exc).__name__}: {exc}'
+            response.plan = ScanPlanMsg()
+        return response
+
+
+def main(args: Optional[List[str]] = None) -> None:
+    """Run the planner node until SIGINT / SIGTERM; exit code 0 on a clean stop."""
+    # rclpy's own handlers (SignalHandlerOptions.ALL) turn SIGINT and SIGTERM into a context
+    # shutdown, which ends spin() with ExternalShutdownException (or KeyboardInterrupt).
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.ALL)
+    node: Optional[PlannerNode] = None
+    code = 0
+    try:
+        node = PlannerNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except PlannerError as exc:
+        print(f'casescan_planner: {exc}', file=sys.stderr)
+        code = 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    if code:
+        sys.exit(code)
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,212 @@
+"""Unit tests of casescan_planner.core.casing and core.scanner."""
+import math
+
+import numpy as np
+import pytest
+import trimesh
+
+from casescan_planner.core.casing import (ConeCasing, Feature, MeshCasing,
+                                          casing_from_parameters, paper_casing)
+from casescan_planner.core.scanner import ScannerModel, paper_scanner
+from casescan_planner.errors import CasingError, MeshError, ScannerError
+
+BETA = math.atan(1.0 / 8.0)
+
+
+@pytest.fixture(scope='module')
+def paper():
+    return paper_casing()
+
+
+@pytest.fixture(scope='module')
+def paper_mesh(paper):
+    return paper.mesh()
+
+
+def test_paper_casing_numbers(paper):
+    assert paper.bottom_radius == 0.425 and paper.height == 0.60
+    assert math.isclose(math.tan(paper.cone_angle), 0.125)
+    assert math.isclose(math.degrees(paper.cone_angle), 7.125, abs_tol=1e-3)
+    assert np.isclose(paper.outer_radius(0.6), 0.425 + 0.6 / 8)
+    assert np.isclose(paper.outer_radius(0.0) - paper.inner_radius(0.0),
+                      0.004 / math.cos(BETA))
+    assert len(paper.features) == 40
+    assert paper_casing(False).features == ()
+
+
+def test_design_thickness_features(paper):
+    # Rib (theta = 0 is a longitudinal rib centre), pocket (15 deg), boss (0, H/3), lands.
+    assert np.isclose(paper.design_thickness(0.0, 0.5), 0.004)
+    assert np.isclose(paper.design_thickness(math.radians(15), 0.1), 0.002)
+    assert np.isclose(paper.design_thickness(0.0, 0.2), 0.008)
+    assert np.isclose(paper.design_thickness(math.radians(15), 0.01), 0.004)
+    assert np.isclose(paper.design_thickness(math.radians(15), 0.2), 0.004)
+    th = np.linspace(-math.pi, math.pi, 1000)
+    t = paper.design_thickness(th, np.full_like(th, 0.1))
+    assert t.shape == th.shape
+    assert set(np.round(np.unique(t), 6)) == {0.002, 0.004}
+    # Vectorised broadcasting (2-D).
+    grid = paper.design_thickness(th[:, None], np.linspace(0, 0.6, 7)[None, :])
+    assert grid.shape == (1000, 7)
+    assert np.all(paper_casing(False).design_thickness(th, 0.3) == 0.004)
+
+
+def test_mesh_watertight_light_and_featured(paper, paper_mesh):
+    m = paper_mesh
+    assert m.is_watertight and m.is_winding_consistent
+    assert len(m.faces) < 400_000
+    assert m.volume > 0
+    plain = paper_casing(False).mesh()
+    assert plain.is_watertight
+    # Analytic volume of the plain wall: frustum(outer) - frustum(inner).
+    h = 0.6
+    ro0, ro1 = 0.425, 0.425 + h / 8
+    d = 0.004 / math.cos(BETA)
+    ri0, ri1 = ro0 - d, ro1 - d
+
+    def frustum(a, b):
+        return math.pi * h / 3 * (a * a + a * b + b * b)
+    expected = frustum(ro0, ro1) - frustum(ri0, ri1)
+    assert plain.volume == pytest.approx(expected, rel=2e-3)
+    # Pockets remove material, the featured mesh is lighter but not by more than half.
+    assert 0.5 * plain.volume < m.volume < plain.volume
+    # A point in a pocket region 3 mm outside the inner wall is outside the solid; on a rib
+    # it is inside.
+    z = 0.1
+    for theta, zz, expected in ((math.radians(15.3), z, False), (0.013, 0.5, True)):
+        rr = float(paper.inner_radius(zz)) + 0.003
+        pt = np.array([[rr * math.cos(theta), rr * math.sin(theta), zz]])
+        assert bool(m.contains(pt)[0]) is expected
+
+
+def test_sample_surface(paper):
+    s = paper.sample_surface('outer', 0.002)
+    n = len(s)
+    area = math.pi * (0.425 + 0.5) * paper.slant_height
+    assert n == pytest.approx(area / 0.002 ** 2, rel=0.02)
+    assert s.points.shape == (n, 3) and s.normals.shape == (n, 3)
+    assert np.allclose(np.linalg.norm(s.normals, axis=1), 1.0)
+    r = np.hypot(s.points[:, 0], s.points[:, 1])
+    # Outer normals point away from the axis and down (out of the material).
+    radial = (s.normals[:, 0] * s.points[:, 0] + s.normals[:, 1] * s.points[:, 1]) / r
+    assert np.all(radial > 0.99) and np.all(s.normals[:, 2] < 0)
+    # Points lie on the real outer surface: inner radius + thickness / cos(beta).
+    t = paper.design_thickness(s.theta, s.z)
+    assert np.allclose(r, paper.inner_radius(s.z) + t / math.cos(BETA))
+    assert np.allclose(np.arctan2(s.points[:, 1], s.points[:, 0]), s.theta)
+    si = paper.sample_surface('inner', 0.002)
+    ri = np.hypot(si.points[:, 0], si.points[:, 1])
+    assert np.allclose(ri, paper.inner_radius(si.z))
+    radial_i = (si.normals[:, 0] * si.points[:, 0] + si.normals[:, 1] * si.points[:, 1]) / ri
+    assert np.all(radial_i < -0.99) and np.all(si.normals[:, 2] > 0)
+    assert si.z.min() > 0 and si.z.max() < 0.6
+
+
+def test_sample_surface_full_resolution_count(paper):
+    s = paper.sample_surface('outer', 0.001)
+    assert 1.6e6 < len(s) < 1.9e6
+
+
+@pytest.mark.parametrize('kwargs,text', [
+    (dict(bottom_radius=0.0), 'bottom_radius must be > 0'),
+    (dict(bottom_radius=-1.0), 'bottom_radius must be > 0'),
+    (dict(height=float('nan')), 'height must be a finite number'),
+    (dict(cone_angle=math.pi / 2), 'cone_angle must be in'),
+    (dict(cone_angle=-0.1), 'cone_angle must be in'),
+    (dict(wall_thickness=0.0), 'wall_thickness must be > 0'),
+    (dict(wall_thickness=0.5), 'leaves no bore'),
+    (dict(bottom_radius=425.0), 'metres, not millimetres'),
+])
+def test_cone_validation(kwargs, text):
+    args = dict(bottom_radius=0.425, height=0.6, cone_angle=BETA, wall_thickness=0.004)
+    args.update(kwargs)
+    with pytest.raises(CasingError, match=text):
+        ConeCasing(**args)
+
+
+def test_feature_validation():
+    with pytest.raises(CasingError, match='feature kind'):
+        Feature('slot', 0.0, 0.1, 0.01, 0.01, 0.002)
+    with pytest.raises(CasingError, match='outside the casing height'):
+        ConeCasing(0.4, 0.5, 0.1, 0.004, features=(Feature('boss', 0, 0.9, 0.05, 0.05, 0.008),))
+
+
+def test_mesh_casing_fit_recovers_parameters(tmp_path, paper_mesh):
+    path = tmp_path / 'casing.stl'
+    paper_mesh.export(str(path))
+    mc = MeshCasing.from_file(str(path))
+    assert mc.bottom_radius == pytest.approx(0.425, abs=2e-4)
+    assert mc.height == pytest.approx(0.6, abs=1e-6)
+    assert mc.cone_angle == pytest.approx(BETA, abs=1e-3)
+    assert mc.wall_thickness == pytest.approx(0.004, abs=2e-4)
+    assert mc.notes == ()
+    other = ConeCasing(0.3, 0.4, math.radians(15), 0.006)
+    fit = MeshCasing.from_mesh(other.mesh(0.01)).fit
+    assert fit.bottom_radius == pytest.approx(0.3, abs=1e-4)
+    assert fit.cone_angle == pytest.approx(math.radians(15), abs=1e-4)
+    assert fit.wall_thickness == pytest.approx(0.006, abs=1e-4)
+
+
+def test_mesh_casing_millimetres_reported(tmp_path):
+    m = paper_casing(False).mesh(0.02)
+    m.apply_scale(1000.0)
+    path = tmp_path / 'mm.ply'
+    m.export(str(path))
+    mc = MeshCasing.from_file(str(path))
+    assert mc.bottom_radius == pytest.approx(0.425, abs=1e-3)
+    assert any('millimetres' in n for n in mc.notes)
+
+
+def test_mesh_casing_errors(tmp_path):
+    with pytest.raises(MeshError, match='not found'):
+        MeshCasing.from_file(str(tmp_path / 'nope.stl'))
+    empty = tmp_path / 'empty.stl'
+    empty.write_bytes(b'')
+    with pytest.raises(MeshError, match='empty'):
+        MeshCasing.from_file(str(empty))
+    junk = tmp_path / 'junk.stl'
+    junk.write_text('this is not a mesh at all\n')
+    with pytest.raises(MeshError):
+        MeshCasing.from_file(str(junk))
+    with pytest.raises(MeshError, match='not a regular file'):
+        MeshCasing.from_file(str(tmp_path))
+    # Open surface: the outer wall only.
+    full = paper_casing(False).mesh(0.02)
+    open_mesh = full.copy()
+    open_mesh.update_faces(np.arange(len(full.faces) // 2))
+    open_mesh.remove_unreferenced_vertices()
+    with pytest.raises(MeshError, match='not watertight'):
+        MeshCasing.from_mesh(open_mesh)
+    # A closed box is watertight but not a cone wall.
+    with pytest.raises(MeshError, match='outer and inner conical wall|not centred|bottom'):
+        MeshCasing.from_mesh(trimesh.creation.box((0.5, 0.5, 0.5)))
+    # Off the axis.
+    shifted = full.copy()
+    shifted.apply_translation([0.2, 0.0, 0.0])
+    with pytest.raises(MeshError, match='not centred'):
+        MeshCasing.from_mesh(shifted)
+    with pytest.raises(MeshError, match='not a triangle mesh'):
+        MeshCasing.from_mesh('casing.stl')
+
+
+def test_casing_from_parameters():
+    c = casing_from_parameters(0.425, 0.6, BETA, 0.004, with_features=True)
+    assert len(c.features) == 40
+    assert casing_from_parameters(0.425, 0.6, BETA, 0.004).features == ()
+
+
+def test_scanner_defaults_and_validation():
+    s = paper_scanner()
+    assert (s.standoff, s.standoff_min, s.standoff_max) == (0.30, 0.20, 0.40)
+    assert (s.field_width, s.field_height) == (0.25, 0.275)
+    assert math.isclose(math.degrees(s.fan_angle), 45.0)
+    assert math.isclose(math.degrees(s.sector_angle), 50.0)
+    assert s.point_rate == 480000 and s.accuracy == 3e-5
+    with pytest.raises(ScannerError, match='strictly inside its band'):
+        ScannerModel(standoff=0.45)
+    with pytest.raises(ScannerError, match='must be > 0'):
+        ScannerModel(field_width=0.0)
+    with pytest.raises(ScannerError, match='finite'):
+        ScannerModel(fan_angle=float('inf'))
+    with pytest.raises(ScannerError, match='< 170 deg'):
+        ScannerModel(fan_angle=3.0)

@@ -1,0 +1,169 @@
+"""Integration test of the planner node: the real executable as a subprocess."""
+import math
+import signal
+
+import pytest
+
+NS = '/casescan_test_planner'
+BETA = math.atan(1.0 / 8.0)
+
+
+def _qos():
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    return QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def _request(**changes):
+    """Return a PlanScan request for the paper casing; ``changes`` use dotted names."""
+    from casescan_msgs.srv import PlanScan
+    req = PlanScan.Request()
+    req.casing.bottom_radius = 0.425
+    req.casing.height = 0.60
+    req.casing.cone_angle = BETA
+    req.casing.wall_thickness = 0.004
+    req.casing.frame_id = 'workpiece'
+    sc = req.scanner
+    sc.standoff, sc.standoff_min, sc.standoff_max = 0.30, 0.20, 0.40
+    sc.field_width, sc.field_height = 0.25, 0.275
+    sc.fan_angle, sc.sector_angle = math.radians(45), math.radians(50)
+    sc.accuracy, sc.point_rate = 3e-5, 480000.0
+    req.speed, req.adjust_time = 0.04, 0.5
+    req.method = 'paper'
+    req.deflection_angles = [math.radians(g) for g in (5.5, 6.0, 6.5)]
+    req.compensate_overlap = True
+    req.surfaces = 'outer'
+    for key, value in changes.items():
+        target = req
+        parts = key.split('__')
+        for p in parts[:-1]:
+            target = getattr(target, p)
+        setattr(target, parts[-1], value)
+    return req
+
+
+def _bad_requests(tmp_path):
+    junk = tmp_path / 'junk.stl'
+    junk.write_text('solid nothing here\nthis is not an stl\n')
+    return [
+        (dict(casing__cone_angle=math.pi / 2), 'cone_angle must be in'),
+        (dict(casing__cone_angle=float('nan')), 'cone_angle must be a finite number'),
+        (dict(casing__bottom_radius=-0.1), 'bottom_radius must be > 0'),
+        (dict(casing__bottom_radius=0.0), 'bottom_radius must be > 0'),
+        (dict(casing__height=-1.0), 'height must be > 0'),
+        (dict(casing__height=600.0), 'metres, not millimetres'),
+        (dict(casing__wall_thickness=0.5), 'leaves no bore'),
+        (dict(casing__mesh_file=str(tmp_path / 'missing.stl')), 'mesh file not found'),
+        (dict(casing__mesh_file=str(tmp_path)), 'not a regular file'),
+        (dict(casing__mesh_file=str(junk)), 'mesh'),
+        (dict(scanner__standoff=0.45), 'strictly inside its band'),
+        (dict(scanner__standoff_min=0.5), 'strictly inside its band'),
+        (dict(scanner__fan_angle=0.0), 'fan_angle must be > 0'),
+        (dict(speed=-1.0), 'speed must be in'),
+        (dict(method='bogus'), 'plan.method must be one of'),
+        (dict(surfaces='top'), 'plan.surfaces must be one of'),
+        (dict(deflection_angles=[0.1]), 'one deflection angle per ring'),
+        (dict(deflection_angles=[0.0, 0.1, 0.1]), 'deflection_angles must each be in'),
+        (dict(deflection_angles=[math.radians(60)] * 3), 'laser field leaves'),
+        (dict(method='model', deflection_margin=0.2), 'leaves less than 0.5 deg'),
+        (dict(casing__bottom_radius=0.25, surfaces='inner'), 'does not fit inside'),
+    ]
+
+
+def test_planner_node(launch_node, ros_node, tmp_path):
+    from casescan_msgs.msg import ScanPlan
+    from casescan_msgs.srv import PlanScan
+    from geometry_msgs.msg import PoseArray
+    from rcl_interfaces.srv import GetParameters, SetParameters
+    from rclpy.parameter import Parameter
+    from visualization_msgs.msg import MarkerArray
+
+    proc = launch_node('casescan_planner', 'planner_node', namespace=NS,
+                       params={'plan.surfaces': 'both'})
+    proc.wait_for_node(NS + '/casescan_planner', timeout=30.0)
+    node = ros_node.node
+    plans, paths, markers = [], [], []
+    node.create_subscription(ScanPlan, NS + '/scan_plan', plans.append, _qos())
+    node.create_subscription(PoseArray, NS + '/scan_path', paths.append, _qos())
+    node.create_subscription(MarkerArray, NS + '/scan_path_markers', markers.append, _qos())
+    assert ros_node.spin_until(lambda: plans and paths and markers, 20.0), proc.output()
+
+    # The latched default plan: paper casing, Table 4 angles, outer and inner rings.
+    plan = plans[-1]
+    assert plan.method == 'paper'
+    assert plan.header.frame_id == 'workpiece'
+    assert [r.postures for r in plan.rings] == [66, 60, 56, 66, 60, 56]
+    assert [r.surface for r in plan.rings] == [0, 0, 0, 1, 1, 1]
+    assert plan.posture_count == 2 * 182
+    assert len(plan.poses) == len(plan.segment_kinds) == len(plan.trigger) \
+        == len(plan.ring_index) == len(paths[-1].poses)
+    assert plan.segment_kinds[0] == ScanPlan.KIND_APPROACH
+    assert plan.estimated_duration == pytest.approx(plan.path_length / 0.04 + 364 * 0.5)
+    assert plan.casing.bottom_radius == pytest.approx(0.425)
+    assert len(markers[-1].markers) >= 3
+
+    client = node.create_client(PlanScan, NS + '/plan_scan')
+    good = ros_node.call(client, _request(), 20.0)
+    assert good.success, good.message
+    assert good.plan.posture_count == 182
+    assert good.plan.path_length == pytest.approx(14.745, abs=0.01)
+    # Empty request: every field takes the node's current value.
+    empty = ros_node.call(client, PlanScan.Request(), 20.0)
+    assert empty.success, empty.message
+    assert empty.plan.posture_count == 364
+
+    for changes, text in _bad_requests(tmp_path):
+        res = ros_node.call(client, _request(**changes), 20.0)
+        assert not res.success, (changes, res.message)
+        assert text in res.message, (changes, res.message)
+        assert len(res.plan.poses) == 0
+    assert proc.running(), proc.output()
+
+    # A good request published as the current plan.
+    count = len(plans)
+    res = ros_node.call(client, _request(casing__bottom_radius=0.40, casing__height=0.5,
+                                         casing__cone_angle=math.radians(10),
+                                         method='model', surfaces='both', publish=True), 20.0)
+    assert res.success, res.message
+    assert ros_node.spin_until(lambda: len(plans) > count, 10.0)
+    assert plans[-1].casing.bottom_radius == pytest.approx(0.40)
+    assert plans[-1].method == 'model'
+
+    # Parameters: bad sets are rejected with the planner's reason and publish nothing.
+    set_client = node.create_client(SetParameters, NS + '/casescan_planner/set_parameters')
+    get_client = node.create_client(GetParameters, NS + '/casescan_planner/get_parameters')
+    bad_sets = [
+        (Parameter('scanner.standoff', value=0.45), 'strictly inside its band'),
+        (Parameter('plan.method', value='bogus'), 'plan.method must be one of'),
+        (Parameter('casing.mesh_file', value=str(tmp_path / 'none.stl')), 'mesh file not found'),
+        (Parameter('plan.surfaces', value='upper'), 'plan.surfaces must be one of'),
+        (Parameter('plan.deflection_angles', value=[0.1, 0.1]), 'one deflection angle per ring'),
+        (Parameter('casing.cone_angle', value=2.0), 'cone_angle'),
+    ]
+    count = len(plans)
+    for param, text in bad_sets:
+        req = SetParameters.Request(parameters=[param.to_parameter_msg()])
+        res = ros_node.call(set_client, req, 20.0)
+        assert not res.results[0].successful, param.name
+        assert text in res.results[0].reason, (param.name, res.results[0].reason)
+    ros_node.spin_for(0.5)
+    assert len(plans) == count
+    got = ros_node.call(get_client, GetParameters.Request(names=['scanner.standoff',
+                                                                 'plan.method']), 20.0)
+    assert got.values[0].double_value == pytest.approx(0.30)
+    assert got.values[1].string_value == 'paper'
+
+    # A good set replans and republishes.
+    rapid = tmp_path / 'scan.mod'
+    req = SetParameters.Request(parameters=[
+        Parameter('casing.bottom_radius', value=0.5).to_parameter_msg(),
+        Parameter('export.rapid_file', value=str(rapid)).to_parameter_msg()])
+    res = ros_node.call(set_client, req, 20.0)
+    assert all(r.successful for r in res.results), [r.reason for r in res.results]
+    assert ros_node.spin_until(lambda: len(plans) > count
+                               and abs(plans[-1].casing.bottom_radius - 0.5) < 1e-9, 10.0)
+    assert plans[-1].method == 'paper'
+    assert rapid.read_text().startswith('MODULE CasescanScan')
+
+    assert proc.stop(signal.SIGTERM, 10.0) == 0, proc.output()
+    assert 'Traceback' not in proc.output()

@@ -1,0 +1,621 @@
+"""ROS 2 node ``casescan_scanner_sim``: executes scan plans in the simulated cell.
+
+Thin wrapper over :mod:`casescan_scanner_sim.core`: parameters, topics, the
+``execute_scan`` action and the ``sim/snapshot`` service. The simulation loop runs inside
+the action's execute callback (a thread of the multi-threaded executor), so
+subscriptions, services and cancel requests stay responsive; every topic is published from
+that loop while a goal runs, and from one idle timer otherwise (a lock guards the shared
+heartbeat and clock publishers).
+"""
+from __future__ import annotations
+
+import math
+import os
+import threading
+import time
+from typing import Any, List, Optional
+
+import numpy as np
+import rclpy
+from casescan_msgs.action import ExecuteScan
+from casescan_msgs.msg import IoState, ScanPlan, ScanProgress
+from geometry_msgs.msg import PoseArray, PoseStamped
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState, PointCloud2
+from std_msgs.msg import Bool
+from std_srvs.srv import Trigger
+
+from casescan_planner.core import transforms as tf
+from casescan_scanner_sim import conversions as cv
+from casescan_scanner_sim.core import executor as ex
+from casescan_scanner_sim.core import motion as mo
+from casescan_scanner_sim.core.tracker import TrackerModel
+from casescan_scanner_sim.errors import SimError
+
+NODE_NAME = 'casescan_scanner_sim'
+JOINT_NAMES = ['joint_1', 'joint_2', 'joint_3', 'joint_4', 'joint_5', 'joint_6']
+MAX_POINT_RATE = 480000.0
+
+#: Parameters that need the world (casing mesh, cell, tracker) to be rebuilt.
+_WORLD_PREFIXES = ('casing.', 'cell.', 'scanner.', 'tracker.')
+
+
+def _float_range(lo: float, hi: float) -> List[FloatingPointRange]:
+    return [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
+
+
+def _int_range(lo: int, hi: int) -> List[IntegerRange]:
+    return [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
+
+
+class ScannerSimNode(Node):
+    """The simulator node (see the module docstring and SPEC section 4)."""
+
+    def __init__(self) -> None:
+        """Declare parameters, build the simulated cell, create topics and servers."""
+        super().__init__(NODE_NAME)
+        self._declare_parameters()
+        self._lock = threading.Lock()
+        self._pub_lock = threading.Lock()
+        self._stop = threading.Event()
+        self._busy = False
+        self._latest_plan: Optional[Any] = None
+        self._latest_plan_source = ''
+        self._io_trigger = False
+        self._io_state: Optional[IoState] = None
+        self._io_state_wall = 0.0
+        self._world_dirty = True
+        self._sim: Optional[dict] = None
+        self._sim_error = ''
+        self._hb_bit = False
+        self._hb_wall = 0.0
+        self._clock_s = time.time()
+        self._clock_wall = time.monotonic()
+        self._executor_run: Optional[ex.ScanExecutor] = None
+
+        sub_group = MutuallyExclusiveCallbackGroup()
+        action_group = ReentrantCallbackGroup()
+        latched = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
+                             reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        points_qos = QoSProfile(depth=int(self._p('points_qos_depth')),
+                                history=HistoryPolicy.KEEP_LAST,
+                                reliability=ReliabilityPolicy.RELIABLE)
+        self._pub_points = self.create_publisher(PointCloud2, 'points', points_qos)
+        self._pub_pose = self.create_publisher(PoseStamped, 'scanner_pose', 10)
+        self._pub_joints = self.create_publisher(JointState, 'joint_states', 10)
+        self._pub_status = self.create_publisher(ScanProgress, 'sim/status', reliable)
+        self._pub_clock = self.create_publisher(Clock, '/clock', 10)
+        self._pub_running = self.create_publisher(Bool, 'io/robot/program_running', reliable)
+        self._pub_scan = self.create_publisher(Bool, 'io/robot/scan_active', reliable)
+        self._pub_pstop = self.create_publisher(Bool, 'io/robot/protective_stop', reliable)
+        self._pub_hb = self.create_publisher(Bool, 'io/robot/heartbeat', reliable)
+        self._pub_tracking = self.create_publisher(Bool, 'io/tracker/tracking', reliable)
+        self._outputs: dict = {}
+
+        self.create_subscription(ScanPlan, 'scan_plan', self._on_plan, latched,
+                                 callback_group=sub_group)
+        self.create_subscription(PoseArray, 'scan_path', self._on_path, latched,
+                                 callback_group=sub_group)
+        self.create_subscription(Bool, 'io/scanner/trigger', self._on_trigger, latched,
+                                 callback_group=sub_group)
+        self.create_subscription(IoState, 'io/state', self._on_io_state, reliable,
+                                 callback_group=sub_group)
+        self.create_service(Trigger, 'sim/snapshot', self._on_snapshot,
+                            callback_group=sub_group)
+        self._action = ActionServer(
+            self, ExecuteScan, 'execute_scan', execute_callback=self._execute,
+            goal_callback=self._on_goal, cancel_callback=self._on_cancel,
+            callback_group=action_group)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.create_timer(0.1, self._idle_tick, callback_group=sub_group)
+        self._build_sim()
+        self._set_outputs(program_running=False, scan_active=False, protective_stop=False,
+                          tracking=False, force=True)
+        self.get_logger().info(
+            f'ready: trigger_source={self._p("trigger_source")}, time_scale='
+            f'{self._p("time_scale")}, point_rate={self._p("point_rate")}'
+            + ('' if self._sim else f'; simulated cell NOT built: {self._sim_error}'))
+
+    # ------------------------------------------------------------------ parameters
+    def _declare_parameters(self) -> None:
+        """Declare every parameter with its descriptor and range."""
+        from casescan_scanner_sim.core.cell import default_cell
+        cell = default_cell()
+        rob = np.asarray(cell.robot_base, dtype=float)
+        pos = np.asarray(cell.positioner_base, dtype=float)
+        trk = np.asarray(cell.tracker, dtype=float)
+        mnt = np.asarray(cell.scanner_mount, dtype=float)
+
+        def fl(name: str, value: float, lo: float, hi: float, text: str) -> None:
+            self.declare_parameter(name, float(value), ParameterDescriptor(
+                description=text, floating_point_range=_float_range(lo, hi)))
+
+        def it(name: str, value: int, lo: int, hi: int, text: str) -> None:
+            self.declare_parameter(name, int(value), ParameterDescriptor(
+                description=text, integer_range=_int_range(lo, hi)))
+
+        def other(name: str, value: Any, text: str) -> None:
+            self.declare_parameter(name, value, ParameterDescriptor(description=text))
+
+        fl('time_scale', 1.0, 0.0, 1000.0,
+           '1 = real time, k = k x real time, 0 = as fast as possible')
+        other('trigger_source', 'io', "scanner trigger: 'io' (io/scanner/trigger) or 'plan' "
+              '(the plan trigger flags, standalone runs)')
+        fl('frame_rate', 60.0, 1.0, 1000.0, 'simulation frames per second, Hz')
+        fl('point_rate', 60000.0, 1.0, MAX_POINT_RATE, 'scanner measurements per second')
+        it('points_qos_depth', 50, 1, 10000, 'keep-last depth of the points topic (reliable)')
+        other('noise', True, 'add scanner and tracker noise')
+        fl('collision_margin', 0.005, 0.0, 0.5, 'collision clearance margin, m')
+        it('collision_stride', 6, 1, 10000, 'collision check every N frames (and at '
+           'every segment end)')
+        other('frame_id', 'workpiece', 'frame of points, scanner_pose and plans')
+        fl('heartbeat_rate', 10.0, 1.0, 100.0, 'robot heartbeat messages per second, Hz')
+        fl('feedback_rate', 4.0, 0.1, 50.0, 'action feedback and sim/status rate (wall), Hz')
+        other('wait_for_ready', True, "trigger_source 'io': hold the robot while the io "
+              'module is DISARMED (after a fault reset, before arming)')
+        fl('transit_speed', mo.DEFAULT_TRANSIT_SPEED, 0.001, 2.0,
+           'speed of rises, approaches and retreats, m/s')
+        fl('accel', mo.DEFAULT_ACCEL, 0.01, 10.0, 'acceleration limit of linear moves, m/s^2')
+        fl('casing.bottom_radius', 0.425, 0.01, 20.0, 'outer radius at z = 0, m')
+        fl('casing.height', 0.60, 0.01, 20.0, 'axial height, m')
+        fl('casing.cone_angle', math.atan(1.0 / 8.0), 0.0, math.radians(80.0),
+           'cone half-angle, rad')
+        fl('casing.wall_thickness', 0.004, 0.0001, 1.0, 'nominal wall thickness, m')
+        other('casing.mesh_file', '', 'mesh of the real part (STL/OBJ/PLY, m); '
+              "'' = parametric cone")
+        other('casing.with_features', True, 'parametric cone: add the milled features')
+        fl('casing.mesh_spacing', 0.01, 0.001, 0.1, 'grid spacing of the parametric mesh, m')
+        other('cell.robot_base_xyz', [float(v) for v in rob[:3, 3]],
+              'robot base position in the world, m')
+        other('cell.positioner_xyz', [float(v) for v in pos[:3, 3]],
+              'positioner base position in the world, m')
+        fl('cell.positioner_yaw', float(getattr(cell, 'yaw', 0.0)), -2 * math.pi,
+           2 * math.pi, 'positioner yaw when the plan gives none, rad')
+        other('cell.tracker_xyz', [float(v) for v in trk[:3, 3]],
+              'tracker position in the world, m')
+        other('cell.tracker_rpy', [float(v) for v in tf.rpy_from_matrix(trk[:3, :3])],
+              'tracker orientation (roll, pitch, yaw) in the world, rad')
+        other('scanner.mount_xyz', [float(v) for v in mnt[:3, 3]],
+              'tool0 -> scanner translation, m')
+        other('scanner.mount_rpy', [float(v) for v in tf.rpy_from_matrix(mnt[:3, :3])],
+              'tool0 -> scanner rotation (roll, pitch, yaw), rad')
+        it('tracker.min_targets', 4, 1, 12, 'visible targets needed for tracking')
+        fl('tracker.sigma_position', 3e-5, 0.0, 0.01, 'tracker position noise, m')
+        fl('tracker.sigma_orientation', 5e-6, 0.0, 0.01, 'tracker orientation noise, rad')
+        it('seed', -1, -1, 2 ** 31 - 1, 'random seed, -1 = random')
+        other('snapshot_dir', '/tmp/casescan_snapshots', 'directory of sim/snapshot PNGs')
+
+    def _p(self, name: str) -> Any:
+        """Current value of a parameter."""
+        return self.get_parameter(name).value
+
+    def _on_set_parameters(self, params: List[Parameter]) -> SetParametersResult:
+        """Validate parameter changes (ranges are enforced by the descriptors)."""
+        world_change = False
+        for p in params:
+            v = p.value
+            if p.name == 'trigger_source' and v not in ('io', 'plan'):
+                return SetParametersResult(successful=False,
+                                           reason="trigger_source must be 'io' or 'plan'")
+            if isinstance(v, float) and not math.isfinite(v):
+                return SetParametersResult(successful=False,
+                                           reason=f'{p.name} must be finite, got {v}')
+            if p.name.endswith(('_xyz', '_rpy')):
+                arr = list(v) if isinstance(v, (list, tuple)) or hasattr(v, '__len__') else []
+                if (p.type_ != Parameter.Type.DOUBLE_ARRAY or len(arr) != 3
+                        or not all(math.isfinite(x) for x in arr)):
+                    return SetParametersResult(successful=False,
+                                               reason=f'{p.name} must be 3 finite floats')
+            if p.name == 'points_qos_depth' and self._busy:
+                return SetParametersResult(successful=False,
+                                           reason='points_qos_depth applies at start only')
+            if p.name.startswith(_WORLD_PREFIXES):
+                if self._busy:
+                    return SetParametersResult(successful=False,
+                                               reason=f'{p.name} cannot change during a scan')
+                world_change = True
+        if world_change:
+            self._world_dirty = True
+        return SetParametersResult(successful=True)
+
+    # ------------------------------------------------------------------ the cell
+    def _layout(self) -> Any:
+        """Cell layout from the parameters (defaults from ``default_cell()``)."""
+        from casescan_scanner_sim.core import cell as cellmod
+        base = cellmod.default_cell()
+
+        def pose(xyz: str, rpy: Optional[str], ref: np.ndarray) -> np.ndarray:
+            T = np.array(ref, dtype=float, copy=True)
+            T[:3, 3] = np.asarray(self._p(xyz), dtype=float)
+            if rpy is not None:
+                T[:3, :3] = tf.matrix_from_rpy(*np.asarray(self._p(rpy), dtype=float))
+            return T
+
+        return base.with_changes(
+            robot_base=pose('cell.robot_base_xyz', None, base.robot_base),
+            positioner_base=pose('cell.positioner_xyz', None, base.positioner_base),
+            tracker=pose('cell.tracker_xyz', 'cell.tracker_rpy', base.tracker),
+            scanner_mount=pose('scanner.mount_xyz', 'scanner.mount_rpy', base.scanner_mount),
+            yaw=float(self._p('cell.positioner_yaw')))
+
+    def _build_sim(self) -> bool:
+        """(Re)build the casing mesh, world, laser and tracker from the parameters.
+
+        :returns: whether the cell is usable; the reason is kept in ``_sim_error``.
+        """
+        if not self._world_dirty and self._sim is not None:
+            return True
+        from casescan_planner.core.casing import casing_from_parameters
+        from casescan_planner.core.scanner import paper_scanner
+        from casescan_scanner_sim.core.kinematics import OPWKinematics
+        from casescan_scanner_sim.core.laser import LaserScanner
+        from casescan_scanner_sim.core.world import SimWorld
+        old = self._sim
+        self._sim = None
+        if old is not None:
+            old['world'].close()
+        try:
+            casing = casing_from_parameters(
+                float(self._p('casing.bottom_radius')), float(self._p('casing.height')),
+                float(self._p('casing.cone_angle')), float(self._p('casing.wall_thickness')),
+                mesh_file=str(self._p('casing.mesh_file')),
+                with_features=bool(self._p('casing.with_features')),
+                frame_id=str(self._p('frame_id')))
+            mesh_fn = getattr(casing, 'mesh')
+            mesh = mesh_fn(float(self._p('casing.mesh_spacing'))) if callable(mesh_fn) \
+                else mesh_fn
+            layout = self._layout()
+            world = SimWorld(layout, mesh)
+            laser = LaserScanner(mesh, paper_scanner(), frame_rate=float(self._p('frame_rate')))
+            tracker = TrackerModel(layout.tracker, min_targets=int(self._p('tracker.min_targets')),
+                                   sigma_position=float(self._p('tracker.sigma_position')),
+                                   sigma_orientation=float(self._p('tracker.sigma_orientation')))
+            self._sim = dict(layout=layout, world=world, laser=laser, tracker=tracker,
+                             kinematics=OPWKinematics(), mesh=mesh)
+            self._world_dirty = False
+            self._sim_error = ''
+            return True
+        except (SimError, ValueError, OSError) as exc:
+            self._sim_error = f'cannot build the simulated cell: {exc}'
+            self.get_logger().error(self._sim_error)
+            return False
+
+    # ------------------------------------------------------------------ inputs
+    def _on_plan(self, msg: ScanPlan) -> None:
+        try:
+            path = cv.path_from_plan_msg(msg)
+        except SimError as exc:
+            self.get_logger().error(f'scan_plan ignored: {exc}')
+            return
+        with self._lock:
+            self._latest_plan = path
+            self._latest_plan_source = f'scan_plan ({len(msg.poses)} poses, {msg.method})'
+        self.get_logger().info(f'received {self._latest_plan_source}')
+
+    def _on_path(self, msg: PoseArray) -> None:
+        path = cv.path_from_pose_array(msg, 0.04, 0.5)
+        with self._lock:
+            self._latest_plan = path
+            self._latest_plan_source = f'scan_path ({len(msg.poses)} poses, all scan moves)'
+        self.get_logger().info(f'received {self._latest_plan_source}')
+
+    def _on_trigger(self, msg: Bool) -> None:
+        self._io_trigger = bool(msg.data)
+
+    def _on_io_state(self, msg: IoState) -> None:
+        self._io_state = msg
+        self._io_state_wall = time.monotonic()
+
+    def _on_snapshot(self, request: Trigger.Request, response: Trigger.Response
+                     ) -> Trigger.Response:
+        if self._sim is None:
+            response.success, response.message = False, self._sim_error or 'no simulated cell'
+            return response
+        directory = str(self._p('snapshot_dir'))
+        try:
+            os.makedirs(directory, exist_ok=True)
+            path = os.path.join(directory, time.strftime('cell_%Y%m%d_%H%M%S') +
+                                f'_{int(time.time() * 1000) % 1000:03d}.png')
+            with self._lock:
+                self._sim['world'].render_png(path)
+            response.success, response.message = True, path
+        except (SimError, OSError, ValueError) as exc:
+            response.success, response.message = False, f'snapshot failed: {exc}'
+        return response
+
+    # ------------------------------------------------------------------ outputs
+    def _publish(self, pub: Any, msg: Any) -> None:
+        """Publish, ignoring errors once the context is shutting down."""
+        try:
+            pub.publish(msg)
+        except Exception:  # noqa: BLE001 - rclpy raises various errors after shutdown
+            if self.context.ok() and not self._stop.is_set():
+                raise
+
+    def _set_outputs(self, force: bool = False, **values: bool) -> None:
+        """Publish robot/tracker outputs to the io node on change (or when forced)."""
+        pubs = {'program_running': self._pub_running, 'scan_active': self._pub_scan,
+                'protective_stop': self._pub_pstop, 'tracking': self._pub_tracking}
+        with self._pub_lock:
+            for name, value in values.items():
+                if force or self._outputs.get(name) != bool(value):
+                    self._outputs[name] = bool(value)
+                    self._publish(pubs[name], Bool(data=bool(value)))
+
+    def _heartbeat(self, bit: Optional[bool] = None) -> None:
+        """Send one robot heartbeat (rate-limited to 100 Hz wall)."""
+        now = time.monotonic()
+        with self._pub_lock:
+            if now - self._hb_wall < 0.01:
+                return
+            self._hb_wall = now
+            self._hb_bit = (not self._hb_bit) if bit is None else bit
+            self._publish(self._pub_hb, Bool(data=self._hb_bit))
+
+    def _clock_now(self) -> float:
+        """Simulated clock, s since the epoch."""
+        return self._clock_s
+
+    def _idle_tick(self) -> None:
+        """Idle: heartbeat, outputs refresh, /clock and sim/status at 10 Hz."""
+        if self._busy:
+            return
+        now = time.monotonic()
+        elapsed = now - self._clock_wall
+        self._clock_wall = now
+        scale = float(self._p('time_scale'))
+        self._clock_s += elapsed * (scale if scale > 0 else 1.0)
+        if now - self._hb_wall >= 1.0 / float(self._p('heartbeat_rate')) - 0.005:
+            self._heartbeat()
+        if scale != 1.0:
+            with self._pub_lock:
+                self._publish(self._pub_clock, cv.clock_msg(self._clock_s))
+        st = ScanProgress(state=ScanProgress.STATE_IDLE)
+        st.header.stamp = cv.time_msg(self._clock_s)
+        st.message = self._sim_error or ('idle; latest plan: ' + (self._latest_plan_source
+                                                                   or 'none'))
+        self._publish(self._pub_status, st)
+
+    # ------------------------------------------------------------------ action
+    def _on_goal(self, goal: ExecuteScan.Goal) -> GoalResponse:
+        if self._busy:
+            self.get_logger().warn('execute_scan goal rejected: another goal is running '
+                                   '(one goal at a time)')
+            return GoalResponse.REJECT
+        return GoalResponse.ACCEPT
+
+    def _on_cancel(self, goal_handle: Any) -> CancelResponse:
+        return CancelResponse.ACCEPT
+
+    def _abort(self, goal_handle: Any, message: str) -> ExecuteScan.Result:
+        """Abort a goal with a message (never raises)."""
+        self.get_logger().error(f'execute_scan aborted: {message}')
+        res = ExecuteScan.Result(success=False, message=message)
+        st = ScanProgress(state=ScanProgress.STATE_ABORTED, message=message)
+        st.header.stamp = cv.time_msg(self._clock_s)
+        self._publish(self._pub_status, st)
+        goal_handle.abort()
+        return res
+
+    def _execute(self, goal_handle: Any) -> ExecuteScan.Result:
+        """Run one goal: validate, build the executor, loop over frames."""
+        with self._lock:
+            if self._busy:
+                goal_handle.abort()
+                return ExecuteScan.Result(success=False, message='another goal is running')
+            self._busy = True
+        try:
+            return self._run_goal(goal_handle)
+        except Exception as exc:  # noqa: BLE001 - a goal must never kill the node
+            if self._stop.is_set() or not self.context.ok():
+                try:
+                    goal_handle.abort()
+                except Exception:  # noqa: BLE001
+                    pass
+                return ExecuteScan.Result(success=False, message='node shutting down')
+            self.get_logger().error(f'execute_scan failed: {exc!r}')
+            try:
+                return self._abort(goal_handle, f'internal error: {exc!r}')
+            except Exception:  # noqa: BLE001
+                return ExecuteScan.Result(success=False, message=f'internal error: {exc!r}')
+        finally:
+            self._busy = False
+            self._executor_run = None
+            try:
+                self._set_outputs(program_running=False, scan_active=False,
+                                  protective_stop=False)
+            except Exception:  # noqa: BLE001 - shutting down
+                pass
+
+    def _run_goal(self, goal_handle: Any) -> ExecuteScan.Result:
+        goal = goal_handle.request
+        if len(goal.plan.poses) > 0:
+            try:
+                plan = cv.path_from_plan_msg(goal.plan)
+            except SimError as exc:
+                return self._abort(goal_handle, f'bad plan in the goal: {exc}')
+            source = f'goal plan ({len(goal.plan.poses)} poses)'
+        else:
+            with self._lock:
+                plan, source = self._latest_plan, self._latest_plan_source
+            if plan is None:
+                return self._abort(goal_handle, 'no plan: the goal has no poses and no plan was '
+                                   'received on scan_plan or scan_path')
+        n = len(plan.kinds)
+        if n == 0:
+            return self._abort(goal_handle, f'empty plan ({source}): nothing to execute')
+        k = int(goal.start_index)
+        if not 0 <= k < n:
+            return self._abort(goal_handle, f'start_index {k} out of range: the plan has {n} '
+                               f'poses, allowed 0..{n - 1}')
+        scale = float(goal.time_scale) if goal.time_scale >= 0.0 else float(
+            self._p('time_scale'))
+        if not math.isfinite(scale) or scale > 1000.0:
+            return self._abort(goal_handle, f'time_scale {goal.time_scale} invalid: allowed '
+                               '< 0 (parameter), 0 (as fast as possible) or (0, 1000]')
+        if not self._build_sim():
+            return self._abort(goal_handle, self._sim_error)
+        sim = self._sim
+        assert sim is not None
+        seed = int(self._p('seed'))
+        options = ex.ExecutorOptions(
+            frame_rate=float(self._p('frame_rate')), point_rate=float(self._p('point_rate')),
+            noise=bool(self._p('noise')), collision_margin=float(self._p('collision_margin')),
+            collision_stride=int(self._p('collision_stride')),
+            heartbeat_rate=float(self._p('heartbeat_rate')),
+            seed=None if seed < 0 else seed,
+            motion=mo.MotionOptions(accel=float(self._p('accel')),
+                                    transit_speed=float(self._p('transit_speed'))))
+        io_mode = self._p('trigger_source') == 'io'
+        trigger = (lambda sample: self._io_trigger) if io_mode else 'plan'
+        try:
+            runner = ex.ScanExecutor(plan, sim['layout'], sim['laser'], sim['tracker'],
+                                     sim['kinematics'], sim['world'], options=options,
+                                     trigger_source=trigger, start_index=k)
+        except SimError as exc:
+            return self._abort(goal_handle, str(exc))
+        self._executor_run = runner
+        self.get_logger().info(f'executing {source} from pose {k} (time_scale {scale})')
+        return self._loop(goal_handle, runner, n, scale, io_mode)
+
+    def _io_hold(self, io_mode: bool) -> tuple:
+        """Whether the io module holds the robot: ``(hold, protective, reason)``."""
+        st = self._io_state
+        if st is None:
+            return False, False, ''
+        if st.state == IoState.STATE_FAULT:
+            return True, True, (f'protective stop: io module in FAULT ({st.fault_cause or "fault"}'
+                                '); waiting for the fault to be reset')
+        if io_mode and bool(self._p('wait_for_ready')) and st.state == IoState.STATE_DISARMED:
+            return True, False, 'holding: io module DISARMED, waiting for it to be armed'
+        return False, False, ''
+
+    def _loop(self, goal_handle: Any, runner: ex.ScanExecutor, n: int, scale: float,
+              io_mode: bool) -> ExecuteScan.Result:
+        """The simulation loop of one goal."""
+        frame_id = str(self._p('frame_id'))
+        dt = 1.0 / runner.options.frame_rate
+        fb_period = 1.0 / float(self._p('feedback_rate'))
+        wall0 = time.monotonic()
+        clock0 = self._clock_s
+        last_fb = -1e9
+        last: Optional[ex.FrameResult] = None
+        hold_reason = ''
+        for fr in runner.frames():
+            if self._stop.is_set() or not self.context.ok():
+                runner.cancel('node shutting down')
+                break
+            last = fr
+            stamp_s = clock0 + fr.sim_time
+            self._clock_s = stamp_s
+            stamp = cv.time_msg(stamp_s)
+            with self._pub_lock:
+                if scale != 1.0:
+                    self._publish(self._pub_clock, cv.clock_msg(stamp_s))
+                if fr.points.shape[0]:
+                    self._publish(self._pub_points, cv.cloud_msg(fr.points, fr.intensity,
+                                                                 fr.line, frame_id, stamp))
+                if fr.measured_pose is not None:
+                    self._publish(self._pub_pose,
+                                  cv.pose_stamped_msg(fr.measured_pose, frame_id, stamp))
+                if not fr.paused or fr.index % 6 == 0:
+                    self._publish(self._pub_joints, cv.joint_state_msg(fr.joints, JOINT_NAMES,
+                                                                       stamp))
+            self._set_outputs(program_running=fr.program_running, scan_active=fr.scan_active,
+                              protective_stop=fr.protective_stop, tracking=fr.tracked)
+            if fr.heartbeat is not None:
+                self._heartbeat(fr.heartbeat)
+            elif time.monotonic() - self._hb_wall > 1.0 / float(self._p('heartbeat_rate')):
+                self._heartbeat()
+            if goal_handle.is_cancel_requested:
+                runner.cancel('canceled by the client')
+            hold, protective, reason = self._io_hold(io_mode)
+            if hold and (not runner.paused or reason != hold_reason):
+                runner.pause(reason, protective)
+                self.get_logger().warn(reason)
+            elif not hold and hold_reason:
+                runner.resume()
+                self.get_logger().info('io module ready again: resuming')
+            hold_reason = reason if hold else ''
+            now = time.monotonic()
+            if now - last_fb >= fb_period:
+                last_fb = now
+                prog = cv.progress_msg(runner.stats, fr, n, stamp)
+                self._publish(self._pub_status, prog)
+                goal_handle.publish_feedback(ExecuteScan.Feedback(progress=prog))
+            # pacing: simulated time runs at scale x real time; a halted robot is simulated
+            # at real time at most even with time_scale 0 (no busy loop while waiting)
+            if scale > 0.0:
+                delay = wall0 + (fr.sim_time + dt) / scale - time.monotonic()
+                if delay > 0.0:
+                    self._stop.wait(delay)
+            elif fr.paused:
+                self._stop.wait(dt)
+        stats = runner.stats
+        wall = time.monotonic() - wall0
+        if self._stop.is_set() or not self.context.ok():
+            goal_handle.abort()
+            return cv.result_msg(stats, wall, False, 'node shutting down')
+        final = cv.progress_msg(stats, last, n, cv.time_msg(self._clock_s))
+        self._publish(self._pub_status, final)
+        res = cv.result_msg(stats, wall)
+        if stats.state == ex.SUCCEEDED:
+            goal_handle.succeed()
+            self.get_logger().info(stats.message)
+        elif stats.state == ex.CANCELED:
+            goal_handle.canceled()
+            self.get_logger().info(f'execute_scan canceled: {stats.message}')
+        else:
+            goal_handle.abort()
+            self.get_logger().error(f'execute_scan aborted: {stats.message}')
+        return res
+
+    def shutdown(self) -> None:
+        """Stop a running goal loop and release the simulated cell."""
+        self._stop.set()
+        run = self._executor_run
+        if run is not None:
+            run.cancel('node shutting down')
+        deadline = time.monotonic() + 3.0
+        while self._busy and time.monotonic() < deadline:
+            time.sleep(0.01)
+        if self._sim is not None:
+            try:
+                self._sim['world'].close()
+            except SimError:
+                pass
+            self._sim = None
+
+
+def main(args: Optional[list] = None) -> None:
+    """Entry point of ``ros2 run casescan_scanner_sim scanner_sim_node``."""
+    rclpy.init(args=args)
+    node: Optional[ScannerSimNode] = None
+    executor = MultiThreadedExecutor(num_threads=4)
+    try:
+        node = ScannerSimNode()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.shutdown()
+        executor.shutdown(timeout_sec=1.0)
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

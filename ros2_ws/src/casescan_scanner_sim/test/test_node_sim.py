@@ -1,0 +1,130 @@
+"""Integration tests of scanner_sim_node (started as an executable, as ``ros2 run`` does)."""
+import math
+import signal
+
+import numpy as np
+import pytest
+
+from casescan_planner.core import transforms as tf
+
+AZIMUTH = math.radians(135.0)
+
+
+def _pose(z: float, s: float):
+    """Scanner pose (position, quaternion) facing the paper casing's outer wall."""
+    r = 0.425 + z / 8.0 + 0.30
+    er = np.array([math.cos(AZIMUTH), math.sin(AZIMUTH), 0.0])
+    et = np.array([-math.sin(AZIMUTH), math.cos(AZIMUTH), 0.0])
+    R = np.column_stack([et, np.cross(-er, et), -er])
+    return r * er + np.array([0.0, 0.0, z]) + s * et, tf.quat_from_matrix(R)
+
+
+def _plan_msg():
+    from casescan_msgs.msg import ScanPlan
+    from geometry_msgs.msg import Pose
+
+    msg = ScanPlan()
+    msg.header.frame_id = 'workpiece'
+    msg.method = 'test'
+    msg.speed = 0.04
+    msg.adjust_time = 0.5
+    for z, s in ((0.3, -0.06), (0.3, 0.06), (0.36, 0.06)):
+        p, q = _pose(z, s)
+        pose = Pose()
+        pose.position.x, pose.position.y, pose.position.z = (float(v) for v in p)
+        (pose.orientation.x, pose.orientation.y, pose.orientation.z,
+         pose.orientation.w) = (float(v) for v in q)
+        msg.poses.append(pose)
+    msg.segment_kinds = [ScanPlan.KIND_APPROACH, ScanPlan.KIND_SCAN, ScanPlan.KIND_RETREAT]
+    msg.trigger = [False, True, False]
+    msg.ring_index = [0, 0, 0]
+    return msg
+
+
+def _goal(ros_node, client, **fields):
+    from casescan_msgs.action import ExecuteScan
+
+    goal = ExecuteScan.Goal(**fields)
+    feedback = []
+    handle = ros_node.wait_future(client.send_goal_async(
+        goal, feedback_callback=lambda fb: feedback.append(fb.feedback.progress)), 10.0)
+    return handle, feedback
+
+
+@pytest.fixture
+def sim(launch_node):
+    proc = launch_node('casescan_scanner_sim', 'scanner_sim_node',
+                       params={'trigger_source': 'plan', 'time_scale': 0.0,
+                               'point_rate': 12000.0, 'seed': 5,
+                               'casing.with_features': False})
+    proc.wait_for_node('/casescan_scanner_sim', 30.0)
+    return proc
+
+
+def test_execute_plan_points_and_bad_goals(sim, ros_node):
+    from casescan_msgs.action import ExecuteScan
+    from casescan_msgs.msg import ScanPlan
+    from rclpy.action import ActionClient
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import PointCloud2
+
+    node = ros_node.node
+    client = ActionClient(node, ExecuteScan, 'execute_scan')
+    assert ros_node.spin_until(client.server_is_ready, 15.0)
+    # no plan yet: an empty goal is aborted with a message
+    handle, _ = _goal(ros_node, client)
+    res = ros_node.wait_future(handle.get_result_async(), 10.0).result
+    assert not res.success and 'no plan' in res.message
+
+    clouds = []
+    node.create_subscription(PointCloud2, 'points', clouds.append, 50)
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    pub = node.create_publisher(ScanPlan, 'scan_plan', latched)
+    pub.publish(_plan_msg())
+    ros_node.spin_for(1.0)
+
+    handle, _ = _goal(ros_node, client, start_index=7)
+    res = ros_node.wait_future(handle.get_result_async(), 10.0).result
+    assert not res.success and 'out of range' in res.message
+
+    handle, feedback = _goal(ros_node, client)
+    assert handle.accepted
+    res = ros_node.wait_future(handle.get_result_async(), 60.0).result
+    assert res.success, res.message
+    assert res.points > 0 and res.frames > 0
+    assert res.last_completed_index == 2 and res.tracked_fraction == 1.0
+    from casescan_scanner_sim.core.motion import trapezoid_duration
+    expected = trapezoid_duration(0.12, 0.04, 0.5) + trapezoid_duration(0.06, 0.25, 0.5)
+    assert res.simulated_duration == pytest.approx(expected, abs=2.0 / 60)
+    assert ros_node.spin_until(lambda: sum(c.width for c in clouds) >= res.points, 10.0)
+    cloud = clouds[0]
+    assert cloud.header.frame_id == 'workpiece'
+    assert [f.name for f in cloud.fields] == ['x', 'y', 'z', 'intensity', 'ring']
+    assert cloud.point_step * cloud.width == len(cloud.data)
+    assert len(clouds) == res.frames
+    assert sum(c.width for c in clouds) == res.points
+    assert feedback and feedback[-1].pose_count == 3
+    assert sim.running()
+    assert sim.stop(signal.SIGTERM) == 0
+    assert 'Traceback' not in sim.output()
+
+
+def test_sigterm_mid_goal_exits_cleanly(launch_node, ros_node):
+    from casescan_msgs.action import ExecuteScan
+    from rclpy.action import ActionClient
+
+    proc = launch_node('casescan_scanner_sim', 'scanner_sim_node',
+                       params={'trigger_source': 'plan', 'time_scale': 1.0,
+                               'casing.with_features': False})
+    proc.wait_for_node('/casescan_scanner_sim', 30.0)
+    client = ActionClient(ros_node.node, ExecuteScan, 'execute_scan')
+    assert ros_node.spin_until(client.server_is_ready, 15.0)
+    handle, feedback = _goal(ros_node, client, plan=_plan_msg())
+    assert handle.accepted
+    assert ros_node.spin_until(lambda: len(feedback) > 2, 15.0)
+    # a second goal while the first runs is rejected
+    second, _ = _goal(ros_node, client, plan=_plan_msg())
+    assert not second.accepted
+    assert proc.stop(signal.SIGTERM) == 0
+    assert 'Traceback' not in proc.output()
