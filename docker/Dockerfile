@@ -16,11 +16,11 @@ WORKDIR /ws
 COPY ros2_ws/src src
 COPY requirements/requirements.in /tmp/requirements.in
 
-# System dependencies of every package.xml; python3-rosbags, pybullet and embreex come
-# from PyPI (they are not rosdep keys on noble).
+# System dependencies of every package.xml; rosbags, trimesh, pybullet and embreex come
+# from PyPI (not apt packages on noble; the *-pip keys are installed here directly).
 RUN apt-get update && rosdep update --rosdistro jazzy \
     && rosdep install --from-paths src --ignore-src -y --rosdistro jazzy \
-        --skip-keys "python3-rosbags python3-pybullet python3-embreex" \
+        --skip-keys "python3-rosbags python3-trimesh-pip python3-pybullet-pip python3-embreex" \
     && pip3 install --break-system-packages --no-cache-dir rosbags pybullet embreex trimesh \
     && rm -rf /var/lib/apt/lists/*
 

@@ -200,6 +200,8 @@ class Session:
                 argv += ['-p', p]
             self.children.append(Child(key, spec['name'], argv, self.env(),
                                        logs / f'{key}.log'))
+        (self.out / 'pids.json').write_text(json.dumps({c.label: c.proc.pid
+                                                        for c in self.children}))
         self.say(f'started {len(self.children)} processes in {self.ns} (logs in {logs})')
 
     def stop_processes(self) -> dict[str, int]:

@@ -196,7 +196,7 @@ class ScannerSimNode(Node):
         other('snapshot_dir', '/tmp/casescan_snapshots', 'directory of sim/snapshot PNGs')
 
     def _p(self, name: str) -> Any:
-        """Current value of a parameter."""
+        """Return the current value of a parameter."""
         return self.get_parameter(name).value
 
     def _on_set_parameters(self, params: List[Parameter]) -> SetParametersResult:
@@ -362,10 +362,6 @@ class ScannerSimNode(Node):
             self._hb_bit = (not self._hb_bit) if bit is None else bit
             self._publish(self._pub_hb, Bool(data=self._hb_bit))
 
-    def _clock_now(self) -> float:
-        """Simulated clock, s since the epoch."""
-        return self._clock_s
-
     def _idle_tick(self) -> None:
         """Idle: heartbeat, outputs refresh, /clock and sim/status at 10 Hz."""
         if self._busy:
@@ -382,8 +378,8 @@ class ScannerSimNode(Node):
                 self._publish(self._pub_clock, cv.clock_msg(self._clock_s))
         st = ScanProgress(state=ScanProgress.STATE_IDLE)
         st.header.stamp = cv.time_msg(self._clock_s)
-        st.message = self._sim_error or ('idle; latest plan: ' + (self._latest_plan_source
-                                                                   or 'none'))
+        plan_text = self._latest_plan_source or 'none'
+        st.message = self._sim_error or f'idle; latest plan: {plan_text}'
         self._publish(self._pub_status, st)
 
     # ------------------------------------------------------------------ action
@@ -502,7 +498,7 @@ class ScannerSimNode(Node):
 
     def _loop(self, goal_handle: Any, runner: ex.ScanExecutor, n: int, scale: float,
               io_mode: bool) -> ExecuteScan.Result:
-        """The simulation loop of one goal."""
+        """Run the simulation loop of one goal and return its result."""
         frame_id = str(self._p('frame_id'))
         dt = 1.0 / runner.options.frame_rate
         fb_period = 1.0 / float(self._p('feedback_rate'))

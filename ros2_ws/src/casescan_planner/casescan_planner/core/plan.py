@@ -68,7 +68,8 @@ class PlanOptions:
 
     :param method: planning method, a key of :data:`METHODS` (``'paper'``, ``'model'``).
     :param deflection_angles: method ``'paper'``: gamma per ring, rad; one per ring of a
-        surface (used for every planned surface) or one per planned ring (outer then inner).
+        surface (used for every planned surface), one per planned ring (outer then inner),
+        or a single angle for every ring.
     :param deflection_margin: method ``'model'``: subtracted from the Eq. 10 gamma_max, rad.
     :param compensate_overlap: apply Eq. 16-17.
     :param surfaces: ``'outer'``, ``'inner'`` or ``'both'``.
@@ -521,6 +522,8 @@ def _method_paper(casing: Casing, scanner: ScannerModel, options: PlanOptions) -
     per_surface = layout.count
     if len(given) == len(specs):
         gammas = given
+    elif len(given) == 1:
+        gammas = given * len(specs)
     elif len(given) == per_surface:
         gammas = given * (len(specs) // per_surface)
     else:

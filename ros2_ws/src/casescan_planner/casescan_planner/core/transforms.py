@@ -411,5 +411,6 @@ def quat_angle_between(a: ArrayLike, b: ArrayLike) -> np.ndarray:
     """
     ua = _as_quat(a) / np.linalg.norm(_as_quat(a), axis=-1, keepdims=True)
     ub = _as_quat(b) / np.linalg.norm(_as_quat(b), axis=-1, keepdims=True)
-    d = np.abs(np.sum(ua * ub, axis=-1))
-    return 2.0 * np.arccos(np.clip(d, 0.0, 1.0))
+    rel = quat_multiply(quat_conjugate(ua), ub)
+    # atan2 form: accurate also for tiny angles (arccos of ~1 loses half the digits).
+    return 2.0 * np.arctan2(np.linalg.norm(rel[..., :3], axis=-1), np.abs(rel[..., 3]))

@@ -262,6 +262,7 @@ class ScanExecutor:
                  trigger_source: Union[str, TriggerSource] = 'plan', start_index: int = 0,
                  speed_limits: Optional[Sequence[float]] = None,
                  q_home: Optional[Sequence[float]] = None) -> None:
+        """Validate the inputs and build the robot program."""
         self.options = options or ExecutorOptions()
         self.options.validate()
         try:

@@ -200,13 +200,57 @@ SCANNER_BODY_SIZE: Tuple[float, float, float] = (0.30, 0.15, 0.10)
 SCANNER_BRACKET_RADIUS = 0.045
 #: Length of the straight bracket between the flange face and the scanner's back face, m.
 SCANNER_BRACKET_LENGTH = 0.06
-#: Default mount ``tool0 -> scanner`` (4, 4): a straight mount, scanner z = tool0 z, the
-#: optical origin 0.16 m in front of the flange (bracket 0.06 m + body depth 0.10 m).
-DEFAULT_SCANNER_MOUNT: np.ndarray = np.array(
-    [[1.0, 0.0, 0.0, 0.0],
-     [0.0, 1.0, 0.0, 0.0],
-     [0.0, 0.0, 1.0, SCANNER_BRACKET_LENGTH + SCANNER_BODY_SIZE[2]],
-     [0.0, 0.0, 0.0, 1.0]])
+
+
+def _box_exit(direction: np.ndarray) -> np.ndarray:
+    """Point where a ray from the body centre along ``direction`` leaves the scanner body.
+
+    :param direction: unit vector in the ``scanner`` frame.
+    :returns: the point, ``scanner`` frame, m.
+    """
+    centre = np.array([0.0, 0.0, -SCANNER_BODY_SIZE[2] / 2.0])
+    half = np.asarray(SCANNER_BODY_SIZE, dtype=float) / 2.0
+    with np.errstate(divide='ignore'):
+        t = np.where(np.abs(direction) > 1e-12, half / np.abs(direction), np.inf)
+    return centre + float(t.min()) * direction
+
+
+def angled_mount(angle: float, gap: float = SCANNER_BRACKET_LENGTH) -> np.ndarray:
+    """Scanner mount ``tool0 -> scanner`` of a bracket tilted by ``angle`` about scanner x.
+
+    ``tool0`` z (the flange axis, pointing from the flange into the tool) is
+    ``cos(angle) z_s + sin(angle) y_s`` in the scanner frame and ``tool0`` x = scanner x: at
+    0 the scanner looks straight along the flange axis; at 90 deg it looks sideways and the
+    flange sits on the scanner's ``-y`` face (the robot holds it from "above" when scanner y
+    points down the wall). The flange is ``gap`` in front of the point where the flange
+    axis enters the scanner body (the bracket strut).
+
+    :param angle: bracket angle, rad, in [0, pi/2].
+    :param gap: flange-to-body distance along the flange axis, m (>= 0).
+    :returns: (4, 4) transform ``tool0 <- scanner``.
+    :raises KinematicsError: on values out of range.
+    """
+    if not (math.isfinite(angle) and 0.0 <= angle <= math.pi / 2.0 + 1e-12):
+        raise KinematicsError(f'bracket angle must be in [0, pi/2] rad, got {angle}')
+    if not (math.isfinite(gap) and gap >= 0.0):
+        raise KinematicsError(f'bracket gap must be >= 0 m, got {gap}')
+    z_t = np.array([0.0, math.sin(angle), math.cos(angle)])       # tool0 z in scanner
+    entry = _box_exit(-z_t)
+    R = tf.rot_x(-angle)                                            # scanner <- tool0
+    T_st = np.eye(4)
+    T_st[:3, :3] = R
+    T_st[:3, 3] = entry - gap * z_t
+    T = np.eye(4)
+    T[:3, :3] = R.T
+    T[:3, 3] = -R.T @ T_st[:3, 3]
+    return T
+
+
+#: Default bracket angle, rad (see the cell layout study in docs/ and cell.default_cell).
+DEFAULT_BRACKET_ANGLE = math.radians(90.0)
+#: Default mount ``tool0 -> scanner`` (4, 4): :func:`angled_mount` at
+#: :data:`DEFAULT_BRACKET_ANGLE` with a 0.06 m strut.
+DEFAULT_SCANNER_MOUNT: np.ndarray = angled_mount(DEFAULT_BRACKET_ANGLE)
 DEFAULT_SCANNER_MOUNT.setflags(write=False)
 
 #: Links that move rigidly together with the flange (no joint between them).
@@ -216,8 +260,8 @@ TOOL_LINKS: Tuple[str, ...] = ('link_6', 'flange', 'tool0', 'scanner_bracket', '
 def scanner_shapes(scanner_mount: np.ndarray) -> Tuple[Tuple[Shape, ...], Tuple[Shape, ...]]:
     """Collision shapes of the bracket (in ``tool0``) and of the scanner (in ``scanner``).
 
-    The bracket is a strut from the flange face (``tool0`` origin) to the centre of the
-    scanner's back face; with an angled mount it is the straight line between them.
+    The bracket is a strut along the flange axis from the flange face (``tool0`` origin) to
+    the point where that axis enters the scanner body (see :func:`angled_mount`).
 
     :param scanner_mount: ``tool0 -> scanner`` transform, (4, 4), m.
     :returns: ``(bracket_shapes, scanner_shapes)``; the bracket tuple is empty when the back
@@ -227,7 +271,14 @@ def scanner_shapes(scanner_mount: np.ndarray) -> Tuple[Tuple[Shape, ...], Tuple[
     mount = _check_transform(scanner_mount, 'scanner_mount')
     depth = SCANNER_BODY_SIZE[2]
     body = (Shape('box', SCANNER_BODY_SIZE, (0.0, 0.0, -depth / 2.0)),)
-    back = mount[:3, :3] @ np.array([0.0, 0.0, -depth]) + mount[:3, 3]
+    # Where the flange axis enters the body, in tool0 coordinates.
+    inv = np.linalg.inv(mount)
+    origin_s = inv[:3, 3]                  # tool0 origin in the scanner frame
+    z_s = inv[:3, 2]                       # tool0 z in the scanner frame
+    entry_s = _box_exit(-z_s)
+    if np.dot(entry_s - origin_s, z_s) <= 1e-6:
+        return (), body
+    back = mount[:3, :3] @ entry_s + mount[:3, 3]
     length = float(np.linalg.norm(back))
     if length < 1e-6:
         return (), body
@@ -302,7 +353,7 @@ _LINK_COLOR = {'base_link': 'grey', 'link_1': 'orange', 'link_2': 'orange', 'lin
 
 def _fmt(values: Sequence[float]) -> str:
     # + 0.0 turns -0.0 into 0.0 so the files carry no negative zeros.
-    return ' '.join(f'{float(v) + 0.0:.10g}' for v in values)
+    return ' '.join(f'{round(float(v), 12) + 0.0:.10g}' for v in values)
 
 
 def _geometry_xml(shape: Shape) -> str:

@@ -1,0 +1,91 @@
+"""Checks of docker/: the image can install every dependency and runs real executables."""
+from __future__ import annotations
+
+import re
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+SRC = ROOT / 'ros2_ws' / 'src'
+DOCKERFILE = (ROOT / 'docker' / 'Dockerfile').read_text()
+COMPOSE = yaml.safe_load((ROOT / 'docker' / 'compose.yaml').read_text())
+# rosdep keys of ROS 2 Jazzy / Ubuntu noble that the packages use (ros:jazzy has rosdep).
+ROS_KEYS = {'rclpy', 'launch', 'launch_ros', 'ros2bag', 'rosbag2_storage_mcap', 'std_msgs',
+            'std_srvs', 'geometry_msgs', 'sensor_msgs', 'rosgraph_msgs', 'visualization_msgs',
+            'builtin_interfaces', 'action_msgs', 'rosidl_default_generators',
+            'rosidl_default_runtime', 'ament_cmake', 'ament_python', 'ament_lint_auto',
+            'ament_lint_common', 'ament_flake8', 'ament_pep257', 'ament_copyright',
+            'ament_index_python', 'rcl_interfaces', 'tf2_ros', 'urdf', 'xacro',
+            'robot_state_publisher', 'rosidl_interface_packages'}
+APT_KEYS = {'python3-numpy', 'python3-scipy', 'python3-matplotlib', 'python3-yaml',
+            'python3-pytest', 'python3-lxml', 'python3-pymodbus'}
+
+
+def manifests():
+    return sorted(SRC.glob('*/package.xml'))
+
+
+def test_every_dependency_resolves_to_something_the_image_installs():
+    workspace = {ET.parse(m).getroot().findtext('name') for m in manifests()}
+    skipped = set(re.search(r'--skip-keys "([^"]+)"', DOCKERFILE).group(1).split())
+    pip = set(re.search(r'pip3 install [^\n]*--no-cache-dir ([^\n\\]+)', DOCKERFILE)
+              .group(1).split())
+    unknown = []
+    for manifest in manifests():
+        for dep in ET.parse(manifest).getroot():
+            if not dep.tag.endswith('depend'):
+                continue
+            key = dep.text.strip()
+            if key in workspace or key in ROS_KEYS or key in APT_KEYS:
+                continue
+            if key in skipped and key.removeprefix('python3-').removesuffix('-pip') in pip:
+                continue
+            unknown.append(f'{manifest.parent.name}: {key}')
+    assert unknown == [], 'dependencies the image cannot install: ' + ', '.join(unknown)
+
+
+def test_dockerfile_builds_from_jazzy_with_rosdep_colcon_and_entrypoint():
+    assert re.search(r'^FROM ros:jazzy', DOCKERFILE, re.M)
+    assert 'rosdep install --from-paths src' in DOCKERFILE
+    assert 'colcon build' in DOCKERFILE
+    assert 'ENTRYPOINT ["/entrypoint.sh"]' in DOCKERFILE
+    entry = (ROOT / 'docker' / 'entrypoint.sh').read_text()
+    assert 'source /opt/ros/jazzy/setup.bash' in entry and 'install/setup.bash' in entry
+    for src in re.findall(r'^COPY (\S+)', DOCKERFILE, re.M):
+        assert (ROOT / src).exists(), src
+
+
+def test_compose_runs_real_executables_config_and_bag_record():
+    entry_points = {}
+    for setup in SRC.glob('*/setup.py'):
+        text = setup.read_text()
+        entry_points[setup.parent.name] = set(re.findall(r"'([\w-]+) = ", text))
+    services = COMPOSE['services']
+    nodes = 0
+    for name, svc in services.items():
+        cmd = svc['command']
+        assert cmd[0] == 'ros2', name
+        if cmd[1] == 'run':
+            assert cmd[3] in entry_points[cmd[2]], (name, cmd[2], cmd[3])
+            cfg = cmd[cmd.index('--params-file') + 1]
+            assert (SRC / 'casescan_bringup' / 'config' / Path(cfg).name).exists() or \
+                Path(cfg).name in ('planner.yaml', 'scanner_sim.yaml'), cfg
+            nodes += 1
+        else:
+            assert cmd[1:5] == ['bag', 'record', '-s', 'mcap'], cmd
+            assert '/casescan/points' in cmd and '/casescan/scan_plan' in cmd
+    assert nodes == 3
+
+
+def test_launch_file_declares_nodes_and_record_argument():
+    import ast
+
+    text = (SRC / 'casescan_bringup' / 'launch' / 'scan_session.launch.py').read_text()
+    tree = ast.parse(text)
+    assert any(isinstance(n, ast.FunctionDef) and n.name == 'generate_launch_description'
+               for n in tree.body)
+    for needle in ("'record'", "'use_sim_time'", 'IfCondition(record)', "'mcap'",
+                   "'planner_node'", "'scanner_sim_node'", "'io_node'", 'namespace=NAMESPACE'):
+        assert needle in text, needle
