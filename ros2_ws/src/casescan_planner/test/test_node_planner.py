@@ -62,7 +62,7 @@ def _bad_requests(tmp_path):
         (dict(speed=-1.0), 'speed must be in'),
         (dict(method='bogus'), 'plan.method must be one of'),
         (dict(surfaces='top'), 'plan.surfaces must be one of'),
-        (dict(deflection_angles=[0.1]), 'one deflection angle per ring'),
+        (dict(deflection_angles=[0.1, 0.1]), 'one deflection angle per ring'),
         (dict(deflection_angles=[0.0, 0.1, 0.1]), 'deflection_angles must each be in'),
         (dict(deflection_angles=[math.radians(60)] * 3), 'laser field leaves'),
         (dict(method='model', deflection_margin=0.2), 'leaves less than 0.5 deg'),

@@ -210,12 +210,12 @@
       <inertia ixx="0.000585" ixy="0" ixz="0" iyy="0.000585" iyz="0" izz="0.00081"/>
     </inertial>
     <visual>
-      <origin xyz="0 0 0.03" rpy="0 0 0"/>
+      <origin xyz="0 0 0.03" rpy="0 0 -1.570796327"/>
       <geometry><cylinder radius="0.045" length="0.06"/></geometry>
       <material name="silver"/>
     </visual>
     <collision>
-      <origin xyz="0 0 0.03" rpy="0 0 0"/>
+      <origin xyz="0 0 0.03" rpy="0 0 -1.570796327"/>
       <geometry><cylinder radius="0.045" length="0.06"/></geometry>
     </collision>
   </link>
@@ -243,6 +243,6 @@
   <joint name="tool0-scanner" type="fixed">
     <parent link="tool0"/>
     <child link="scanner"/>
-    <origin xyz="0 0 0.16" rpy="0 0 0"/>
+    <origin xyz="0 -0.05 0.135" rpy="1.570796327 0 0"/>
   </joint>
 </robot>

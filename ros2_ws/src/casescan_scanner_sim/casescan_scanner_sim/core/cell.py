@@ -268,25 +268,42 @@ class CellLayout:
 
 
 # ---------------------------------------------------------------------- defaults
-#: Distance of the robot base from the casing axis in the default cell, m.
-DEFAULT_ROBOT_DISTANCE = 1.55
+#: Distance of the robot base (j1 axis) from the casing axis in the default cell, m.
+DEFAULT_ROBOT_DISTANCE = 2.10
 #: Height of the casing's bottom (workpiece origin) above the floor in the default cell, m.
-DEFAULT_WORKPIECE_HEIGHT = 0.95
-#: Height of the fixture (posts + cross bars) between turntable top and casing, m.
+DEFAULT_WORKPIECE_HEIGHT = 0.65
+#: Height of the fixture (cross bars + posts) between turntable top and casing, m.
 DEFAULT_FIXTURE_HEIGHT = 0.16
+#: Tracker placement in the default cell: horizontal distance from the casing axis (m),
+#: world azimuth (rad; the robot stands at azimuth pi), height of the tracker origin (m).
+DEFAULT_TRACKER_DISTANCE = 2.2
+DEFAULT_TRACKER_AZIMUTH = math.radians(110.0)
+DEFAULT_TRACKER_HEIGHT = 3.3
 
 
 def default_cell() -> CellLayout:
     """The default cell, laid out so the paper's outer and inner rings are reachable.
 
-    Numbers (world frame on the floor at the positioner's foot, x toward the tracker side,
-    see docs): robot base at ``(-DEFAULT_ROBOT_DISTANCE, 0, 0)`` facing +x (toward the casing
-    axis); hexapod base at the origin; turntable top face at
-    ``DEFAULT_WORKPIECE_HEIGHT - DEFAULT_FIXTURE_HEIGHT``; casing bottom at
-    ``DEFAULT_WORKPIECE_HEIGHT``; straight scanner mount (scanner z = tool0 z, optical origin
-    0.16 m in front of the flange); the turntable presents the scanned wall toward the robot
-    (azimuth pi) for outer and inner rings; tracker 2.6 m from the casing axis, 60 deg to
-    the side of the robot, 2.9 m high, looking at the robot-facing wall at mid height.
+    World frame on the floor at the foot of the positioner, z up. Numbers (m, rad):
+
+    * robot base at ``(-2.10, 0, 0)``, facing +x (toward the casing axis);
+    * hexapod base at the origin; turntable top face at 0.49 m; fixture 0.16 m; casing
+      bottom (workpiece origin) at 0.65 m, so the paper's rings lie 0.71-1.11 m above the
+      floor;
+    * scanner on a 90 deg bracket (:data:`~casescan_scanner_sim.core.robot_model.
+      DEFAULT_SCANNER_MOUNT`): the flange axis is the scanner's y axis, the flange sits on
+      the scanner's -y face, so with scanner y pointing down the wall the robot holds the
+      scanner from above - reaching over the rim into the casing for the inner rings;
+    * the turntable presents the scanned patch to the robot: outer-wall poses at world
+      azimuth pi (between casing and robot, scanner looking at the axis), inner-wall poses
+      at azimuth 0 (the far wall, the scanner inside looking away from the robot);
+    * tracker 2.2 m from the casing axis at azimuth 110 deg (beside the robot), 3.3 m high,
+      looking at a point between the outer and inner scan regions (it sees the outer scan
+      region from the side and looks over the rim into the casing);
+    * clearance margin 0.02 m.
+
+    The layout study (docs, reach tests) explains the choice: with a straight mount the
+    outer rings need the robot >= 2.0 m away but the inner rings need it <= 1.7 m.
 
     :returns: the layout.
     """
@@ -296,18 +313,17 @@ def default_cell() -> CellLayout:
     robot_base = _translation(-d, 0.0, 0.0)
     positioner_base = np.eye(4)
     wop = _translation(0.0, 0.0, fixture)
-    # Tracker: 2.6 m from the axis, azimuth 180 - 60 deg (to the robot's side), 2.9 m high,
-    # looking at the robot-facing outer wall at mid height.
-    az = math.radians(120.0)
-    eye = (2.6 * math.cos(az), 2.6 * math.sin(az), 2.9)
-    target = (-0.45, 0.0, h + 0.30)
+    az = DEFAULT_TRACKER_AZIMUTH
+    eye = (DEFAULT_TRACKER_DISTANCE * math.cos(az), DEFAULT_TRACKER_DISTANCE * math.sin(az),
+           DEFAULT_TRACKER_HEIGHT)
+    target = (-0.30, 0.0, h + 0.35)
     tracker = look_at(eye, target)
     return CellLayout(robot_base=robot_base, positioner_base=positioner_base,
                       positioner_top_height=h - fixture,
                       positioner_pose=np.zeros(6), workpiece_on_positioner=wop,
                       tracker=tracker, scanner_mount=DEFAULT_SCANNER_MOUNT.copy(),
                       yaw=0.0, clearance=0.02, scan_azimuth=math.pi,
-                      inner_scan_azimuth=math.pi)
+                      inner_scan_azimuth=0.0)
 
 
 # ---------------------------------------------------------------- turntable yaw
