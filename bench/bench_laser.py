@@ -3,20 +3,24 @@
 
 Scans the paper's casing (``casescan_planner.core.casing.paper_casing``) along a ring of
 the outer wall at the scan speed 0.04 m/s with 60 frames/s at the full 480,000 points/s
-(8,000 rays per frame), and prints, measured side by side in the same run:
+(8,000 rays per frame), and prints one table whose lines are all measured in the same
+run, interleaved round by round (best of ``--repeat``), on the very same rays:
 
-* (a) the raw Embree cast of the frame's rays (one ``scene.run`` call, closest hit, no
-  filtering), on one thread and split over two threads;
-* (b) the full pipeline: cast + depth band + incidence + stereo camera visibility (one
-  occlusion ray per camera and point) + noise, frame by frame (``scan_frame``) and in
-  batches of frames (``scan_frames``), with and without the camera test;
-* (c) (b) plus packing every frame into the PointCloud2 byte layout.
+* raw cast: the pipeline's primary rays (same jitter, poses, phases, ``tfar`` bound and
+  batches of ``--batch`` frames), one closest-hit ``scene.run`` per batch, on 1 thread
+  and split over 2 threads (embreex releases the GIL, so 2 threads scale);
+* embree floor: every Embree query the full pipeline makes (primary rays and the camera
+  occlusion rays), replayed raw on 2 threads, i.e. the pipeline minus Python/numpy;
+* the full pipeline (cast + incidence + depth band + noise + stereo camera visibility +
+  PointCloud2 packing of every frame) per frame, in batches of ``--batch`` and of 60
+  frames, and without the camera test.
 
-Ratios: ``sim/wall`` = simulated time / wall time (goal >= 10), and each line's
-throughput as a fraction of the raw casts (goal >= 0.70 of raw). Then cost vs mesh size
-and vs point rate. ``--profile`` prints a cProfile of the batched pipeline.
+Ratios: ``sim/wall`` = simulated time / wall time (goal >= 10); ``vs raw1``/``vs raw2``
+= a line's throughput over the raw cast's on 1/2 threads (goal >= 0.70); ``vs floor``
+= over the embree floor. Then cost vs mesh size (about 10k, 100k, 500k and 1M
+triangles) and vs point rate. ``--profile`` prints a cProfile of the batched pipeline.
 
-Run: ``source setup.sh && python bench/bench_laser.py [--frames N] [--profile]``.
+Run: ``source setup.sh && python bench/bench_laser.py [--quick] [--batch K] [--profile]``.
 """
 from __future__ import annotations
 
@@ -28,7 +32,7 @@ import pstats
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
-from typing import Callable, List, Tuple
+from typing import Callable, Dict, List, Tuple
 
 import numpy as np
 
@@ -70,90 +74,167 @@ def ring_poses(casing, n_frames: int, z_mid: float = 0.30) -> np.ndarray:
     return poses
 
 
-def timed(fn: Callable[[], None], repeat: int = 3) -> float:
-    """Return the best wall time (s) of ``repeat`` runs of ``fn``."""
-    best = math.inf
+def timed(fns: Dict[str, Callable[[], None]], repeat: int = 5) -> Dict[str, float]:
+    """Return the best wall time (s) of ``repeat`` runs of each function.
+
+    The functions are run in interleaved rounds (all of them once per round), so that
+    load from other processes affects every line of a table alike.
+    """
+    best = {name: math.inf for name in fns}
     for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            best[name] = min(best[name], time.perf_counter() - t0)
     return best
 
 
-def frame_rays(ls: LaserScanner, poses: np.ndarray, n: int, seed: int
-               ) -> List[Tuple[np.ndarray, np.ndarray]]:
-    """Return the frames' rays (origins, directions) in the workpiece frame, float32."""
+def phases(first: int, k: int) -> np.ndarray:
+    """Return the line phases of frames ``first .. first + k - 1`` (golden sequence)."""
+    return (np.arange(first, first + k) * GOLDEN_STEP) % 1.0
+
+
+class RecordingScene:
+    """Stand-in for the scanner's Embree scene that records every query (to replay raw)."""
+
+    def __init__(self, scene) -> None:
+        """Wrap ``scene``."""
+        self.scene = scene
+        self.calls: List[tuple] = []
+
+    def run(self, origins, directions, dists=None, query='INTERSECT', output=None):
+        """Record the query's input arrays, then run it."""
+        d = dists.copy() if isinstance(dists, np.ndarray) else dists
+        self.calls.append((origins.copy(), directions.copy(), d, query, output))
+        return self.scene.run(origins, directions, dists=dists, query=query, output=output)
+
+
+def batch_rays(ls: LaserScanner, poses: np.ndarray, n: int, batch: int, seed: int
+               ) -> List[Tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Return the pipeline's primary rays per batch of frames: origins, directions, tfar.
+
+    Same rays as ``scan_frames`` casts with ``np.random.default_rng(seed)`` and the
+    phases of :func:`phases` (same jitter, same pose, same ``tfar = standoff_max / z``
+    bound), one float32 array per batch.
+    """
     rng = np.random.default_rng(seed)
     out = []
-    for k, T in enumerate(poses):
-        d = ls.rays_for_frame(n, rng, (k * GOLDEN_STEP) % 1.0).directions
-        dw = np.ascontiguousarray(d @ T[:3, :3].T.astype(np.float32))
-        o = np.ascontiguousarray(np.repeat(T[None, :3, 3], n, 0).astype(np.float32))
-        out.append((o, dw))
+    for a in range(0, len(poses), batch):
+        Ts = poses[a:a + batch]
+        k = len(Ts)
+        ph = phases(a, k)
+        ds, _, counts = ls._sample_pattern(n, rng.random((k, n)), ph)
+        if ls.accuracy > 0:
+            rng.standard_normal(int(counts.sum()), dtype=np.float32)   # keep streams aligned
+        dw = np.concatenate([ds[i * n:(i + 1) * n] @ T[:3, :3].T.astype(np.float32)
+                             for i, T in enumerate(Ts)])
+        o = np.repeat(Ts[:, :3, 3].astype(np.float32), n, axis=0)
+        tfar = (np.float32(ls.standoff_max) / ds[:, 2]).astype(np.float32)
+        out.append((np.ascontiguousarray(o), np.ascontiguousarray(dw), tfar))
     return out
 
 
-def measure(ls: LaserScanner, poses: np.ndarray, n: int, batch: int, pool: ThreadPoolExecutor
-            ) -> dict:
-    """Wall time per frame (s) of the raw casts and the pipeline variants."""
-    rays = frame_rays(ls, poses, n, seed=1)
+def measure(ls: LaserScanner, poses: np.ndarray, n: int, batch: int, pool: ThreadPoolExecutor,
+            repeat: int = 5, extra: bool = True) -> Dict[str, float]:
+    """Wall time per frame (s) of the raw casts and the pipeline variants, interleaved.
+
+    Raw lines cast exactly the pipeline's primary rays (same batching, same ``tfar``);
+    ``embree floor`` replays, raw, every Embree query the full pipeline makes (primary
+    rays and the camera occlusion rays) on two threads.
+    """
+    rays = batch_rays(ls, poses, n, batch, seed=1)
     scene = ls._scene   # the raw baseline uses the very same Embree scene
-    half = n // 2
+    nf = len(poses)
 
     def raw1() -> None:
-        for o, d in rays:
-            scene.run(o, d)
+        for o, d, t in rays:
+            scene.run(o, d, dists=t.copy(), output=1)
 
-    def raw2() -> None:
-        for o, d in rays:
-            list(pool.map(lambda s: scene.run(o[s], d[s]),
-                          (slice(0, half), slice(half, n))))
+    def split2(calls) -> None:
+        def half(i: int) -> None:
+            for o, d, t, q, out in calls:
+                h = len(o) // 2
+                s = slice(0, h) if i == 0 else slice(h, len(o))
+                tt = t[s].copy() if isinstance(t, np.ndarray) else t
+                scene.run(o[s], d[s], dists=tt, query=q, output=out)
+        list(pool.map(half, (0, 1)))
+
+    raw_calls = [(o, d, t, 'INTERSECT', 1) for o, d, t in rays]
+    rec = RecordingScene(scene)
+    ls._scene = rec
+    rng = np.random.default_rng(1)
+    for a in range(0, nf, batch):
+        k = len(poses[a:a + batch])
+        ls.scan_frames(poses[a:a + batch], n, rng, phases=phases(a, k))
+    ls._scene = scene
+    all_calls = rec.calls
 
     def full_single() -> None:
         rng = np.random.default_rng(1)
-        for T in poses:
-            ls.scan_frame(T, n, rng)
+        for a, T in enumerate(poses):
+            f = ls.scan_frame(T, n, rng, phase=float(phases(a, 1)[0]))
+            to_bytes(pack(f.points, f.intensity, f.line))
 
-    def full_batched(with_pack: bool) -> Callable[[], None]:
+    def full_batched(cameras: bool, k: int = batch) -> Callable[[], None]:
         def run() -> None:
+            ls.check_cameras = cameras
             rng = np.random.default_rng(1)
-            for a in range(0, len(poses), batch):
-                frames = ls.scan_frames(poses[a:a + batch], n, rng)
-                if with_pack:
-                    for f in frames:
-                        to_bytes(pack(f.points, f.intensity, f.line))
+            for a in range(0, nf, k):
+                kk = len(poses[a:a + k])
+                for f in ls.scan_frames(poses[a:a + k], n, rng, phases=phases(a, kk)):
+                    to_bytes(pack(f.points, f.intensity, f.line))
+            ls.check_cameras = True
         return run
 
-    nf = len(poses)
-    res = {'raw 1 thread': timed(raw1) / nf, 'raw 2 threads': timed(raw2) / nf}
-    res['scan_frame (per frame)'] = timed(full_single) / nf
-    res[f'scan_frames (batch {batch})'] = timed(full_batched(False)) / nf
-    res[f'scan_frames (batch {batch}) + pack'] = timed(full_batched(True)) / nf
-    ls.check_cameras = False
-    res[f'no camera test, batch {batch} + pack'] = timed(full_batched(True)) / nf
-    ls.check_cameras = True
+    fns = {'raw cast, 1 thread': raw1,
+           'raw cast, 2 threads': lambda: split2(raw_calls),
+           'embree floor (all rays, 2 thr)': lambda: split2(all_calls)}
+    if extra:
+        fns['scan_frame (per frame) + pack'] = full_single
+    fns[f'scan_frames {batch} + pack'] = full_batched(True)
+    if extra and nf >= 60 and batch != 60:
+        fns['scan_frames 60 + pack'] = full_batched(True, 60)
+    fns[f'no camera test, {batch} + pack'] = full_batched(False)
+    res = {name: dt / nf for name, dt in timed(fns, repeat).items()}
     points = sum(len(f) for f in ls.scan_frames(poses[:batch], n, np.random.default_rng(2)))
-    res['_points_per_frame'] = points / batch
+    res['_points_per_frame'] = points / min(batch, nf)
+    res['_camera_rays_per_frame'] = sum(len(c[0]) for c in all_calls
+                                        if c[3] == 'OCCLUDED') / nf
     return res
 
 
-def print_main(res: dict, n: int) -> None:
-    """Print the main table."""
+def print_main(res: Dict[str, float], n: int) -> None:
+    """Print the main table (every figure of it measured in the same interleaved run)."""
     frame_s = 1.0 / FRAME_RATE
-    r1, r2 = res['raw 1 thread'], res['raw 2 threads']
-    print(f'{"stage":40s} {"ms/frame":>9s} {"Mrays/s":>8s} {"sim/wall":>9s} '
-          f'{"vs raw1":>8s} {"vs raw2":>8s}')
+    r1, r2 = res['raw cast, 1 thread'], res['raw cast, 2 threads']
+    fl = res['embree floor (all rays, 2 thr)']
+    print(f'{"line":34s} {"ms/frame":>9s} {"Mrays/s":>8s} {"sim/wall":>9s} '
+          f'{"vs raw1":>8s} {"vs raw2":>8s} {"vs floor":>9s}')
     for name, dt in res.items():
         if name.startswith('_'):
             continue
-        print(f'{name:40s} {dt * 1e3:9.3f} {n / dt / 1e6:8.2f} {frame_s / dt:9.1f} '
-              f'{r1 / dt:8.2f} {r2 / dt:8.2f}')
-    print(f'(points kept per frame: {res["_points_per_frame"]:.0f} of {n} rays)')
+        print(f'{name:34s} {dt * 1e3:9.3f} {n / dt / 1e6:8.2f} {frame_s / dt:9.1f} '
+              f'{r1 / dt:8.2f} {r2 / dt:8.2f} {fl / dt:9.2f}')
+    print(f'(points kept per frame: {res["_points_per_frame"]:.0f} of {n} rays; camera '
+          f'occlusion rays per frame: {res["_camera_rays_per_frame"]:.0f})')
+    print('Mrays/s = primary rays per second; sim/wall = simulated / wall time (goal >= 10); '
+          'vs raw1, vs raw2 = throughput relative to a raw closest-hit Embree cast of the '
+          'same primary rays (same batches, same tfar) on 1 / 2 threads (goal >= 0.70); '
+          'vs floor = relative to replaying raw, on 2 threads, every Embree query the '
+          'pipeline makes (primary + camera rays): the cost of the Python/numpy part.')
 
 
-def spacing_for(target: int) -> float:
-    """Mesh spacing (m) that gives about ``target`` triangles on the paper casing."""
-    return 0.02 * math.sqrt(27180.0 / target)
+def mesh_near(casing, target: int) -> Tuple[object, float]:
+    """Mesh of the casing with about ``target`` triangles (spacing found by a secant on log)."""
+    s = 0.02 * math.sqrt(27180.0 / target)
+    m = casing.mesh(s)
+    for _ in range(3):
+        if abs(len(m.faces) / target - 1.0) < 0.08:
+            break
+        s *= math.sqrt(len(m.faces) / target)
+        s = min(max(s, 0.0005), 0.1)
+        m = casing.mesh(s)
+    return m, s
 
 
 def main() -> None:
@@ -162,6 +243,7 @@ def main() -> None:
     ap.add_argument('--frames', type=int, default=120, help='frames per measurement')
     ap.add_argument('--batch', type=int, default=10, help='frames per scan_frames call')
     ap.add_argument('--spacing', type=float, default=0.005, help='main mesh spacing (m)')
+    ap.add_argument('--repeat', type=int, default=5, help='interleaved rounds (best of)')
     ap.add_argument('--profile', action='store_true', help='cProfile the batched pipeline')
     ap.add_argument('--quick', action='store_true', help='skip the 1M-triangle mesh')
     args = ap.parse_args()
@@ -171,7 +253,8 @@ def main() -> None:
     poses = ring_poses(casing, args.frames)
     pool = ThreadPoolExecutor(2)
     print(f'casescan laser benchmark: {os.cpu_count()} CPUs, {FRAME_RATE:.0f} frames/s, '
-          f'{SPEED} m/s, {args.frames} frames per measurement, best of 3')
+          f'{SPEED} m/s, {args.frames} frames per measurement, best of {args.repeat} '
+          'interleaved rounds')
 
     mesh = casing.mesh(args.spacing)
     t0 = time.perf_counter()
@@ -179,45 +262,49 @@ def main() -> None:
     build = time.perf_counter() - t0
     n = ls.frame_points
     print(f'\n## 480,000 points/s ({n} rays/frame), paper casing with features, '
-          f'{len(mesh.faces)} triangles (scene build {build:.2f} s)')
-    print_main(measure(ls, poses, n, args.batch, pool), n)
+          f'{len(mesh.faces)} triangles (scene build {build:.2f} s), cameras on unless noted')
+    print_main(measure(ls, poses, n, args.batch, pool, args.repeat), n)
 
-    print('\n## cost vs mesh size (480,000 points/s, batch '
-          f'{args.batch}, cast + filters + cameras + noise + pack)')
-    print(f'{"triangles":>10s} {"build s":>8s} {"raw1 ms":>8s} {"full ms":>8s} '
-          f'{"sim/wall":>9s} {"vs raw1":>8s} {"nocam ms":>9s} {"sim/wall":>9s}')
+    b = args.batch
+    print(f'\n## cost vs mesh size (480,000 points/s, batch {b}, full pipeline = cast + '
+          'filters + cameras + noise + pack)')
+    print(f'{"triangles":>10s} {"build s":>8s} {"raw1 ms":>8s} {"raw2 ms":>8s} '
+          f'{"full ms":>8s} {"sim/wall":>9s} {"vs raw1":>8s} {"vs raw2":>8s} '
+          f'{"nocam ms":>9s} {"sim/wall":>9s} {"vs raw2":>8s}')
     targets = [10_000, 100_000, 500_000] + ([] if args.quick else [1_000_000])
     for target in targets:
-        m = casing.mesh(spacing_for(target))
+        m, _ = mesh_near(casing, target)
         t0 = time.perf_counter()
         lsm = LaserScanner(m, scanner, frame_rate=FRAME_RATE)
-        b = time.perf_counter() - t0
-        res = measure(lsm, poses[:60], n, args.batch, pool)
-        full = res[f'scan_frames (batch {args.batch}) + pack']
-        nocam = res[f'no camera test, batch {args.batch} + pack']
-        print(f'{len(m.faces):10d} {b:8.2f} {res["raw 1 thread"] * 1e3:8.3f} '
-              f'{full * 1e3:8.3f} {1 / FRAME_RATE / full:9.1f} '
-              f'{res["raw 1 thread"] / full:8.2f} {nocam * 1e3:9.3f} '
-              f'{1 / FRAME_RATE / nocam:9.1f}')
+        bt = time.perf_counter() - t0
+        res = measure(lsm, poses[:60], n, b, pool, max(3, args.repeat - 2), extra=False)
+        r1, r2 = res['raw cast, 1 thread'], res['raw cast, 2 threads']
+        full = res[f'scan_frames {b} + pack']
+        nocam = res[f'no camera test, {b} + pack']
+        print(f'{len(m.faces):10d} {bt:8.2f} {r1 * 1e3:8.3f} {r2 * 1e3:8.3f} '
+              f'{full * 1e3:8.3f} {1 / FRAME_RATE / full:9.1f} {r1 / full:8.2f} '
+              f'{r2 / full:8.2f} {nocam * 1e3:9.3f} {1 / FRAME_RATE / nocam:9.1f} '
+              f'{r2 / nocam:8.2f}')
         lsm.close()
 
-    print(f'\n## cost vs point rate ({len(mesh.faces)} triangles, batch {args.batch}, '
+    print(f'\n## cost vs point rate ({len(mesh.faces)} triangles, batch {b}, '
           'full pipeline + pack)')
-    print(f'{"points/s":>9s} {"rays/frame":>10s} {"raw1 ms":>8s} {"full ms":>8s} '
-          f'{"sim/wall":>9s} {"vs raw1":>8s}')
+    print(f'{"points/s":>9s} {"rays/frame":>10s} {"raw1 ms":>8s} {"raw2 ms":>8s} '
+          f'{"full ms":>8s} {"sim/wall":>9s} {"vs raw1":>8s} {"vs raw2":>8s}')
     for rate in (60_000, 120_000, 240_000, 480_000):
         nr = ls.points_per_frame(float(rate))
-        res = measure(ls, poses[:60], nr, args.batch, pool)
-        full = res[f'scan_frames (batch {args.batch}) + pack']
-        print(f'{rate:9d} {nr:10d} {res["raw 1 thread"] * 1e3:8.3f} {full * 1e3:8.3f} '
-              f'{1 / FRAME_RATE / full:9.1f} {res["raw 1 thread"] / full:8.2f}')
+        res = measure(ls, poses[:60], nr, b, pool, max(3, args.repeat - 2), extra=False)
+        r1, r2 = res['raw cast, 1 thread'], res['raw cast, 2 threads']
+        full = res[f'scan_frames {b} + pack']
+        print(f'{rate:9d} {nr:10d} {r1 * 1e3:8.3f} {r2 * 1e3:8.3f} {full * 1e3:8.3f} '
+              f'{1 / FRAME_RATE / full:9.1f} {r1 / full:8.2f} {r2 / full:8.2f}')
 
     if args.profile:
         prof = cProfile.Profile()
         rng = np.random.default_rng(3)
         prof.enable()
-        for a in range(0, len(poses), args.batch):
-            for f in ls.scan_frames(poses[a:a + args.batch], n, rng):
+        for a in range(0, len(poses), b):
+            for f in ls.scan_frames(poses[a:a + b], n, rng):
                 to_bytes(pack(f.points, f.intensity, f.line))
         prof.disable()
         print('\n## cProfile of the batched pipeline (tottime)')

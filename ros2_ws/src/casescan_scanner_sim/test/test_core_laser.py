@@ -351,3 +351,63 @@ def test_bad_input_raises_laser_error():
         ls.rays_for_frame(-1, np.random.default_rng(0))
     empty = ls.scan_frame(np.eye(4), n_points=0)
     assert len(empty) == 0 and empty.ray_count == 0
+
+
+def test_batched_rib_scene_matches_single_frames_and_threads():
+    # camera test with a different pose per frame inside one batch (per-frame cameras)
+    mesh = step_scene()
+    poses = np.repeat(np.eye(4)[None], 3, axis=0)
+    poses[1, :3, 3] = (0.004, 0.0, 0.0)
+    poses[2, :3, 3] = (-0.006, 0.01, 0.0)
+    phases = [0.2, 0.5, 0.8]
+    batch = LaserScanner(mesh, scanner_model(), n_threads=2).scan_frames(
+        poses, rng=np.random.default_rng(11), noise=False, phases=phases)
+    single = LaserScanner(mesh, scanner_model(), n_threads=1)
+    rng = np.random.default_rng(11)
+    for T, ph, fb in zip(poses, phases, batch):
+        fs = single.scan_frame(T, rng=rng, noise=False, phase=ph)
+        assert fs.rejects.camera > 0
+        assert np.array_equal(fs.points, fb.points)
+        assert np.array_equal(fs.intensity, fb.intensity)
+        assert fs.rejects == fb.rejects and fs.hit_count == fb.hit_count
+        assert fb.ray_count == len(fb) + fb.rejects.total()
+
+
+def test_noisy_frames_do_not_depend_on_threads(cone):
+    poses = np.stack([pose_facing_cone(), pose_facing_cone(azimuth=0.02)])
+    one = LaserScanner(cone, scanner_model(), n_threads=1).scan_frames(
+        poses, rng=np.random.default_rng(12), with_normals=True)
+    two = LaserScanner(cone, scanner_model(), n_threads=2).scan_frames(
+        poses, rng=np.random.default_rng(12), with_normals=True)
+    for f1, f2 in zip(one, two):
+        assert np.array_equal(f1.points, f2.points)
+        assert np.array_equal(f1.normals, f2.normals)
+        assert np.array_equal(f1.line, f2.line)
+        assert f1.rejects == f2.rejects
+
+
+def test_rays_for_frame_consumes_rng_like_scan_frames():
+    plate = box((2.0, 2.0, 0.01), (0.0, 0.0, 0.305))
+    ls = LaserScanner(plate, scanner_model(), check_cameras=False)
+    rng = np.random.default_rng(13)
+    rays = [ls.rays_for_frame(3000, rng, ph) for ph in (0.1, 0.7)]
+    frames = ls.scan_frames(np.repeat(np.eye(4)[None], 2, 0), 3000,
+                            np.random.default_rng(13), noise=False, phases=[0.1, 0.7])
+    for r, f in zip(rays, frames):
+        assert len(f) == 3000                   # every ray hits the plate at normal-ish incidence
+        d = r.directions.astype(np.float64)
+        expected = d * (0.30 / d[:, 2])[:, None]
+        assert np.allclose(f.points, expected, atol=2e-6)
+        assert np.array_equal(f.line, r.line)
+
+
+def test_measure_occluders_counts_their_points(cone):
+    T = pose_facing_cone()
+    plate = box((0.6, 0.6, 0.005), (0.0, 0.0, 0.25))
+    plate.apply_transform(T)
+    ls = LaserScanner(cone, scanner_model(), occluders=[plate], measure_occluders=True)
+    f = ls.scan_frame(T, rng=np.random.default_rng(14), noise=False)
+    assert len(f) > 7000 and f.rejects.occluder == 0
+    assert f.ray_count == len(f) + f.rejects.total()
+    # the points lie on the occluder's near face (scanner depth 0.2475 m)
+    assert np.allclose(to_scanner(T, f.points)[:, 2], 0.2475, atol=1e-5)

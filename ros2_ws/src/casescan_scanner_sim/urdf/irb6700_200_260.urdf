@@ -82,18 +82,36 @@
   </link>
   <link name="link_4">
     <inertial>
-      <origin xyz="0.63 0 0" rpy="0 0 0"/>
+      <origin xyz="0.73 0 0" rpy="0 0 0"/>
       <mass value="110"/>
-      <inertia ixx="1.43733" ixy="0" ixz="0" iyy="5.47067" iyz="0" izz="5.47067"/>
+      <inertia ixx="1.90667" ixy="0" ixz="0" iyy="8.47733" iyz="0" izz="8.94667"/>
     </inertial>
     <visual>
-      <origin xyz="0.63 0 0" rpy="0 1.570796327 0"/>
-      <geometry><cylinder radius="0.14" length="0.72"/></geometry>
+      <origin xyz="0.56 0 0" rpy="0 1.570796327 0"/>
+      <geometry><cylinder radius="0.14" length="0.58"/></geometry>
+      <material name="orange"/>
+    </visual>
+    <visual>
+      <origin xyz="1.02 0.155 0" rpy="0 0 0"/>
+      <geometry><box size="0.34 0.05 0.22"/></geometry>
+      <material name="orange"/>
+    </visual>
+    <visual>
+      <origin xyz="1.02 -0.155 0" rpy="0 0 0"/>
+      <geometry><box size="0.34 0.05 0.22"/></geometry>
       <material name="orange"/>
     </visual>
     <collision>
-      <origin xyz="0.63 0 0" rpy="0 1.570796327 0"/>
-      <geometry><cylinder radius="0.14" length="0.72"/></geometry>
+      <origin xyz="0.56 0 0" rpy="0 1.570796327 0"/>
+      <geometry><cylinder radius="0.14" length="0.58"/></geometry>
+    </collision>
+    <collision>
+      <origin xyz="1.02 0.155 0" rpy="0 0 0"/>
+      <geometry><box size="0.34 0.05 0.22"/></geometry>
+    </collision>
+    <collision>
+      <origin xyz="1.02 -0.155 0" rpy="0 0 0"/>
+      <geometry><box size="0.34 0.05 0.22"/></geometry>
     </collision>
   </link>
   <link name="link_5">

@@ -276,13 +276,13 @@ DEFAULT_WORKPIECE_HEIGHT = 0.65
 DEFAULT_FIXTURE_HEIGHT = 0.16
 #: Tracker placement in the default cell: horizontal distance from the casing axis (m),
 #: world azimuth (rad; the robot stands at azimuth pi), height of the tracker origin (m).
-DEFAULT_TRACKER_DISTANCE = 2.2
-DEFAULT_TRACKER_AZIMUTH = math.radians(110.0)
+DEFAULT_TRACKER_DISTANCE = 2.4
+DEFAULT_TRACKER_AZIMUTH = math.radians(115.0)
 DEFAULT_TRACKER_HEIGHT = 3.3
 
 
 def default_cell() -> CellLayout:
-    """The default cell, laid out so the paper's outer and inner rings are reachable.
+    """Return the default cell, laid out so the paper's outer and inner rings are reachable.
 
     World frame on the floor at the foot of the positioner, z up. Numbers (m, rad):
 
@@ -297,7 +297,7 @@ def default_cell() -> CellLayout:
     * the turntable presents the scanned patch to the robot: outer-wall poses at world
       azimuth pi (between casing and robot, scanner looking at the axis), inner-wall poses
       at azimuth 0 (the far wall, the scanner inside looking away from the robot);
-    * tracker 2.2 m from the casing axis at azimuth 110 deg (beside the robot), 3.3 m high,
+    * tracker 2.4 m from the casing axis at azimuth 115 deg (beside the robot), 3.3 m high,
       looking at a point between the outer and inner scan regions (it sees the outer scan
       region from the side and looks over the rim into the casing);
     * clearance margin 0.02 m.
@@ -328,43 +328,46 @@ def default_cell() -> CellLayout:
 
 # ---------------------------------------------------------------- turntable yaw
 def pose_view_azimuth(poses_workpiece: np.ndarray) -> np.ndarray:
-    """Azimuth (rad, workpiece frame) of the wall point each scanner pose looks at.
+    """Azimuth (rad, workpiece frame) of the wall patch each scanner pose faces.
 
-    For a pose looking inward (outer wall) that is the azimuth of ``-z``'s horizontal
-    part reversed, i.e. where the scanner stands; for a pose looking outward (inner wall) it
-    is the azimuth of ``+z``. Both equal the azimuth of the wall patch being scanned.
+    Taken from the viewing direction only (not the position), so every pose of one linear
+    scan move (fixed orientation) gets the same value: for a pose looking inward (outer
+    wall) it is the azimuth of ``-z``, for a pose looking outward (inner wall) that of
+    ``+z``.
 
     :param poses_workpiece: ``(N, 4, 4)`` scanner poses in the workpiece frame.
     :returns: ``(N,)`` azimuth in ``(-pi, pi]``.
     """
     P = np.asarray(poses_workpiece, dtype=float)
-    z = P[:, :3, 2]
-    pos = P[:, :3, 3]
-    # The wall patch is where the view ray meets the wall: close to pos + standoff * z.
-    target = pos + 0.3 * z
-    return np.arctan2(target[:, 1], target[:, 0])
+    z = P[:, :2, 2]
+    sign = np.where(pose_is_inner(P), 1.0, -1.0)
+    return np.arctan2(sign * z[:, 1], sign * z[:, 0])
 
 
 def pose_is_inner(poses_workpiece: np.ndarray) -> np.ndarray:
-    """Whether each scanner pose looks outward (at the inner wall).
+    """Whether each scanner pose looks outward (at the inner wall from inside).
+
+    A pose looks outward when its viewing axis points away from the casing axis at the
+    point it looks at (``z . (p + 0.3 z)`` horizontally positive).
 
     :param poses_workpiece: ``(N, 4, 4)`` scanner poses in the workpiece frame.
     :returns: ``(N,)`` bool.
     """
     P = np.asarray(poses_workpiece, dtype=float)
     z = P[:, :2, 2]
-    pos = P[:, :2, 3]
-    return np.einsum('ni,ni->n', z, pos) > 0.0
+    target = P[:, :2, 3] + 0.3 * z
+    return np.einsum('ni,ni->n', z, target) > 0.0
 
 
 def positioner_yaw_facing(poses_workpiece: np.ndarray, layout: CellLayout,
                           segments: Optional[Sequence[int]] = None) -> np.ndarray:
     """Turntable yaw per pose that presents each pose's wall patch at the scan azimuth.
 
-    With ``segments`` (a segment id per pose, e.g. one id per linear scan move and its
-    posture adjustment), the yaw is constant within a segment (taken from the circular mean
-    azimuth of its poses), so every linear move stays linear in the world. The result is
-    unwrapped so consecutive values differ by less than pi.
+    The azimuth comes from the viewing direction (:func:`pose_view_azimuth`), so poses of one
+    linear scan move share one yaw and the move stays linear in the world; a posture
+    adjustment then turns the table by the adjustment angle. With ``segments`` (an id per
+    pose) the yaw is additionally made constant within each segment (circular mean). The
+    result is unwrapped so consecutive values differ by less than pi.
 
     :param poses_workpiece: ``(N, 4, 4)`` scanner poses in the workpiece frame.
     :param layout: cell layout (``scan_azimuth``, ``inner_scan_azimuth``; the workpiece's

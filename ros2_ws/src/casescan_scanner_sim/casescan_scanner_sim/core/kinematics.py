@@ -407,7 +407,7 @@ class OPWKinematics:
         return q, valid, reason
 
     def inverse_nearest(self, T: np.ndarray, q_ref: np.ndarray) -> IKResult:
-        """The valid solution nearest ``q_ref`` (weighted joint distance).
+        """Return the valid solution nearest ``q_ref`` (weighted joint distance).
 
         :param T: ``tool0`` pose in ``base_link``, ``(4, 4)``, m.
         :param q_ref: current joint values, rad, ``(6,)``.

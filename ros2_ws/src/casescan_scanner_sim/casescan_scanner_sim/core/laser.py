@@ -61,11 +61,17 @@ GOLDEN_STEP = (math.sqrt(5.0) - 1.0) / 2.0
 
 #: Offset (m) of camera-ray origins off the surface, along the sensor-facing normal.
 _SURFACE_EPS = 2e-5
-#: Outcome codes of a ray (internal): point kept or the first filter that rejected it.
-_KEPT, _MISS, _OCCLUDER, _INCIDENCE, _BAND, _CAMERA = range(6)
+#: Ray parameter at which camera rays (point -> camera, unnormalised) end: just short of
+#: the camera centre.
+_CAMERA_TFAR = 1.0 - 1e-6
+#: Outcome codes of a ray (internal): the number of nested filters it passed, i.e. the
+#: first filter that rejected it, or kept.
+_MISS, _OCCLUDER, _INCIDENCE, _BAND, _CAMERA, _KEPT = range(6)
 _N_CODES = 6
 #: Frames with fewer rays than this are not split over threads (overhead dominates).
 _MIN_RAYS_PER_THREAD = 2048
+#: Rays filtered per block inside a worker: the block's temporaries stay in the caches.
+_BLOCK_RAYS = 16384
 
 
 class LaserError(ValueError):
@@ -331,6 +337,101 @@ class LaserScanner:
         return max(1, int(round(rate / self.frame_rate)))
 
     # ------------------------------------------------------------------ pattern
+    def _line_table(self, phases: np.ndarray) -> Tuple[np.ndarray, ...]:
+        """Clip the pattern's lines of ``K`` frames to the field (vectorised over frames).
+
+        :param phases: ``(K,)`` line phases (fractions of the line spacing).
+        :returns: ``(K, L)`` arrays ``s_lo`` and ``length`` (start and clipped length of
+            each line, in the normalised image plane), and ``(K, L)`` arrays ``pu``,
+            ``pv`` (point of each line at ``s = 0``) with ``(L,)`` arrays ``eu``, ``ev``
+            (line directions), ``L = pattern.n_lines`` in ``ring`` order.
+        """
+        fams = np.asarray(self.pattern.family_angles, dtype=np.float64)
+        k_lines = self.pattern.lines_per_family
+        e = np.stack([np.cos(fams), np.sin(fams)], axis=1)          # (F, 2) line direction
+        m = np.stack([-e[:, 1], e[:, 0]], axis=1)                    # (F, 2) line normal
+        half = np.abs(m).sum(axis=1)                                 # c range of the square
+        # each family gets its own phase so that crossings move too
+        fam_phase = (phases[:, None] + np.arange(len(fams))[None, :] / len(fams)) % 1.0
+        k = np.arange(k_lines)
+        c = (-half[None, :, None] + (k[None, None, :] + fam_phase[:, :, None])
+             * (2.0 * half[None, :, None] / k_lines))                # (K, F, k_lines)
+        # clip each line p = c m + s e to |p_u| <= 1, |p_v| <= 1
+        s_lo = np.full(c.shape, -np.inf)
+        s_hi = np.full(c.shape, np.inf)
+        for ax in range(2):
+            ea = e[:, ax][None, :, None]
+            pa = c * m[:, ax][None, :, None]
+            with np.errstate(divide='ignore', invalid='ignore'):
+                a = (-1.0 - pa) / ea
+                b = (1.0 - pa) / ea
+            inside = np.abs(pa) <= 1.0
+            lo = np.where(ea == 0.0, np.where(inside, -np.inf, np.inf), np.minimum(a, b))
+            hi = np.where(ea == 0.0, np.where(inside, np.inf, -np.inf), np.maximum(a, b))
+            s_lo = np.maximum(s_lo, lo)
+            s_hi = np.minimum(s_hi, hi)
+        kf = c.shape[0]
+        length = np.clip(s_hi - s_lo, 0.0, None).reshape(kf, -1)    # (K, L)
+        s_lo = np.where(length > 0.0, s_lo.reshape(kf, -1), 0.0)
+        pu = (c * m[:, 0][None, :, None]).reshape(kf, -1)
+        pv = (c * m[:, 1][None, :, None]).reshape(kf, -1)
+        eu = np.repeat(e[:, 0], k_lines)
+        ev = np.repeat(e[:, 1], k_lines)
+        return s_lo, length, pu, pv, eu, ev
+
+    def _sample_pattern(self, n: int, jitter: np.ndarray, phases: np.ndarray
+                        ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Place ``n`` rays on the lines of each of ``K`` frames (see :meth:`rays_for_frame`).
+
+        :param n: rays per frame.
+        :param jitter: ``(K, n)`` uniform numbers in ``[0, 1)`` (stratified jitter).
+        :param phases: ``(K,)`` line phases.
+        :returns: ``(R, 3)`` float32 unit directions (scanner frame), ``(R,)`` uint16 line
+            index and ``(K,)`` ray counts, ``R = sum(counts)``; a frame whose lines all
+            miss the field gets no rays, every other frame ``n``.
+        """
+        s_lo, length, pu, pv, eu, ev = self._line_table(phases)
+        kf, n_lines = length.shape
+        total = length.sum(axis=1)                                   # (K,)
+        ok = total > 0.0
+        counts = np.where(ok, n, 0)
+        if not np.all(ok):
+            s_lo, length, pu, pv, jitter, total = (x[ok] for x in
+                                                   (s_lo, length, pu, pv, jitter, total))
+        kk = s_lo.shape[0]
+        directions = np.empty((kk * n, 3), dtype=np.float32)
+        if kk == 0 or n == 0:
+            return directions, np.zeros(0, dtype=np.uint16), counts
+        # stratified samples along the concatenated lines of every frame; normalising
+        # each frame's length to 1 and adding the frame index makes one sorted key array
+        step = total / n                                             # (K,)
+        key = np.arange(n, dtype=np.float64)[None, :] + jitter       # (K, n), in [0, n)
+        cum = np.cumsum(length, axis=1)                              # (K, L)
+        frame0 = np.arange(kk)[:, None] * float(n)
+        ends = np.searchsorted((key + frame0).ravel(),
+                               (cum / step[:, None] + frame0).ravel(), side='right')
+        pos = key * step[:, None]                                    # arc position
+        ends = np.minimum(ends, np.repeat(np.arange(1, kk + 1) * n, n_lines))
+        ends[n_lines - 1::n_lines] = np.arange(1, kk + 1) * n        # every ray on a line
+        line_counts = np.diff(ends, prepend=0)                       # (K * L,)
+        flat_line = np.repeat(np.tile(np.arange(n_lines), kk), line_counts)
+        s = pos.ravel() + np.repeat((s_lo - (cum - length)).ravel(), line_counts)
+        u = np.repeat(pu.ravel(), line_counts) + s * eu[flat_line]
+        v = np.repeat(pv.ravel(), line_counts) + s * ev[flat_line]
+        np.clip(u, -1.0, 1.0, out=u)
+        np.clip(v, -1.0, 1.0, out=v)
+        u *= self._tan_u
+        v *= self._tan_v
+        inv = u * u
+        inv += v * v
+        inv += 1.0
+        np.sqrt(inv, out=inv)
+        np.divide(1.0, inv, out=inv)
+        np.multiply(u, inv, out=directions[:, 0], casting='same_kind')
+        np.multiply(v, inv, out=directions[:, 1], casting='same_kind')
+        directions[:, 2] = inv
+        return directions, flat_line.astype(np.uint16), counts
+
     def rays_for_frame(self, n_points: int, rng: np.random.Generator,
                        phase: float = 0.0) -> FrameRays:
         """Sample the laser pattern of one frame.
@@ -338,6 +439,8 @@ class LaserScanner:
         Each family of parallel lines is shifted by ``phase`` (of its line spacing); the
         samples are spread uniformly over the total clipped length of all lines with a
         stratified random jitter, so every line gets samples in proportion to its length.
+        Draws exactly ``rng.random(n_points)``, so ``K`` calls consume the generator as
+        :meth:`scan_frames` does for ``K`` frames.
 
         :param n_points: number of rays ``N`` (>= 0).
         :param rng: random generator for the jitter along the lines.
@@ -353,54 +456,9 @@ class LaserScanner:
             raise LaserError(f'n_points must be a non-negative integer, got {n_points}')
         if not math.isfinite(phase):
             raise LaserError(f'phase must be finite, got {phase}')
-        fams = np.asarray(self.pattern.family_angles, dtype=np.float64)
-        k_lines = self.pattern.lines_per_family
-        e = np.stack([np.cos(fams), np.sin(fams)], axis=1)          # (F, 2) line direction
-        m = np.stack([-e[:, 1], e[:, 0]], axis=1)                    # (F, 2) line normal
-        half = np.abs(m).sum(axis=1)                                 # c range of the square
-        # each family gets its own phase so that crossings move too
-        fam_phase = (phase + np.arange(len(fams)) / len(fams)) % 1.0
-        k = np.arange(k_lines)
-        c = -half[:, None] + (k[None, :] + fam_phase[:, None]) * (2.0 * half[:, None] / k_lines)
-        # clip each line p = c m + s e to |p_u| <= 1, |p_v| <= 1
-        s_lo = np.full(c.shape, -np.inf)
-        s_hi = np.full(c.shape, np.inf)
-        for ax in range(2):
-            ea = e[:, ax][:, None]
-            pa = c * m[:, ax][:, None]
-            with np.errstate(divide='ignore', invalid='ignore'):
-                a = (-1.0 - pa) / ea
-                b = (1.0 - pa) / ea
-            lo = np.where(ea == 0.0, np.where(np.abs(pa) <= 1.0, -np.inf, np.inf),
-                          np.minimum(a, b))
-            hi = np.where(ea == 0.0, np.where(np.abs(pa) <= 1.0, np.inf, -np.inf),
-                          np.maximum(a, b))
-            s_lo = np.maximum(s_lo, lo)
-            s_hi = np.minimum(s_hi, hi)
-        length = np.clip(s_hi - s_lo, 0.0, None).ravel()            # (F * K,)
-        total = float(length.sum())
-        directions = np.empty((n, 3), dtype=np.float32)
-        if n == 0 or total <= 0.0:
-            return FrameRays(directions[:0], np.zeros(0, dtype=np.uint16))
-        cum = np.cumsum(length)
-        pos = (np.arange(n) + rng.random(n)) * (total / n)          # stratified, sorted
-        ends = np.searchsorted(pos, cum, side='right')
-        ends[-1] = n
-        counts = np.diff(ends, prepend=0)
-        line = np.repeat(np.arange(len(length)), counts)
-        start = np.repeat(s_lo.ravel() - (cum - length), counts)
-        s = start + pos
-        eu = np.repeat(np.repeat(e[:, 0], k_lines), counts)
-        ev = np.repeat(np.repeat(e[:, 1], k_lines), counts)
-        u = np.clip(np.repeat((c * m[:, 0][:, None]).ravel(), counts) + s * eu, -1.0, 1.0)
-        v = np.clip(np.repeat((c * m[:, 1][:, None]).ravel(), counts) + s * ev, -1.0, 1.0)
-        x = u * self._tan_u
-        y = v * self._tan_v
-        inv = 1.0 / np.sqrt(x * x + y * y + 1.0)
-        directions[:, 0] = x * inv
-        directions[:, 1] = y * inv
-        directions[:, 2] = inv
-        return FrameRays(directions, line.astype(np.uint16))
+        jitter = rng.random((1, n))
+        d, line, _ = self._sample_pattern(n, jitter, np.array([float(phase)]))
+        return FrameRays(d, line)
 
     # ------------------------------------------------------------------ casting
     def cast(self, origins: np.ndarray, directions: np.ndarray,
@@ -461,10 +519,12 @@ class LaserScanner:
                     with_normals: bool = False) -> List[ScanFrame]:
         """Measure ``K`` consecutive frames in one batched pipeline.
 
-        Equivalent to ``K`` calls of :meth:`scan_frame` (same pattern sequence), but all
-        ``K * N`` rays go through one Embree call per worker thread and the per-call
-        Python overhead is paid once, which is what a simulator running faster than real
-        time should use.
+        Equivalent to ``K`` calls of :meth:`scan_frame` (same pattern sequence; with
+        ``noise=False`` the very same points), but all ``K * N`` rays go through one
+        Embree call per worker thread and the per-call Python overhead is paid once,
+        which is what a simulator running faster than real time should use (tens of
+        frames per call). The generator is consumed as ``rng.random((K, N))`` (pattern
+        jitter) then ``rng.standard_normal(K * N)`` (noise).
 
         :param T_ws: ``(K, 4, 4)`` scanner poses in the workpiece frame (m).
         :param n_points: rays per frame (default :attr:`frame_points`).
@@ -483,46 +543,59 @@ class LaserScanner:
         ortho = np.einsum('kji,kjl->kil', R, R)
         if not np.allclose(ortho, np.eye(3), atol=1e-6) or np.any(np.linalg.det(R) <= 0.0):
             raise LaserError('T_ws rotations must be proper orthonormal')
-        n = self.frame_points if n_points is None else n_points
-        rng = np.random.default_rng() if rng is None else rng
+        n_req = self.frame_points if n_points is None else n_points
+        n = int(n_req)
+        if n < 0 or n != n_req:
+            raise LaserError(f'n_points must be a non-negative integer, got {n_req}')
         if phases is None:
-            phases = (np.arange(self._frame_index, self._frame_index + k_frames)
-                      * GOLDEN_STEP) % 1.0
-        elif len(phases) != k_frames:
-            raise LaserError(f'need one phase per pose ({k_frames}), got {len(phases)}')
+            ph = (np.arange(self._frame_index, self._frame_index + k_frames)
+                  * GOLDEN_STEP) % 1.0
+        else:
+            if len(phases) != k_frames:
+                raise LaserError(f'need one phase per pose ({k_frames}), got {len(phases)}')
+            ph = np.asarray(phases, dtype=np.float64).reshape(k_frames)
+            if not np.all(np.isfinite(ph)):
+                raise LaserError(f'phases must be finite, got {list(phases)}')
+        rng = np.random.default_rng() if rng is None else rng
         self._frame_index += k_frames
-        frame_rays = [self.rays_for_frame(n, rng, float(ph)) for ph in phases]
-        n = frame_rays[0].directions.shape[0] if k_frames else 0
-        total = n * k_frames
+        ds, line, counts = self._sample_pattern(n, rng.random((k_frames, n)), ph)
+        total = ds.shape[0]
+        offs = np.zeros(k_frames + 1, dtype=np.intp)
+        np.cumsum(counts, out=offs[1:])
         if total == 0:
             empty3 = np.zeros((0, 3), dtype=np.float32)
             return [ScanFrame(empty3, np.zeros(0, np.float32), np.zeros(0, np.uint16),
-                              empty3 if with_normals else None, n, 0,
-                              RejectCounts(miss=n)) for _ in range(k_frames)]
-        ds = np.empty((total, 3), dtype=np.float32)
-        dw = np.empty((total, 3), dtype=np.float32)
-        line = np.empty(total, dtype=np.uint16)
-        R32 = R.astype(np.float32)
-        for k, fr in enumerate(frame_rays):
-            ds[k * n:(k + 1) * n] = fr.directions
-            np.matmul(fr.directions, R32[k].T, out=dw[k * n:(k + 1) * n])
-            line[k * n:(k + 1) * n] = fr.line
-        origins = T[:, :3, 3]
-        orig = np.repeat(origins.astype(np.float32), n, axis=0)
-        cams = np.einsum('kij,cj->kci', R, self.cameras_s) + origins[:, None, :]   # (K, 2, 3)
+                              empty3 if with_normals else None, int(c), 0,
+                              RejectCounts(miss=int(c))) for c in counts]
         eps = rng.standard_normal(total, dtype=np.float32) \
             if noise and self.accuracy > 0 else None
+        # rays in the workpiece frame: one (N, 3) @ (3, 3) product per frame, in place
+        R32 = R.astype(np.float32)
+        dw = np.empty((total, 3), dtype=np.float32)
+        for k in range(k_frames):
+            if counts[k]:
+                np.matmul(ds[offs[k]:offs[k + 1]], R32[k].T, out=dw[offs[k]:offs[k + 1]])
+        origins = T[:, :3, 3]
+        orig = np.repeat(origins.astype(np.float32), counts, axis=0)
+        dz = ds[:, 2]
+        # primary rays end at the far end of the depth band (Embree overwrites with hits)
+        tmax = np.divide(np.float32(self.standoff_max), dz)
+        frame_of_ray = np.repeat(np.arange(k_frames, dtype=np.intp), counts)
+        cams = (np.einsum('kij,cj->cki', R, self.cameras_s)
+                + origins[None, :, :]).astype(np.float32)             # (2, K, 3)
         codes = np.empty(total, dtype=np.int8)
         n_chunks = max(1, min(self.n_threads, total // _MIN_RAYS_PER_THREAD))
         bounds = np.linspace(0, total, n_chunks + 1).astype(int)
-        args = [(a, b, ds, dw, orig, eps, n, cams.astype(np.float32), codes, with_normals)
+        args = [(a, b, dw, orig, tmax, dz, eps, frame_of_ray, cams, codes, with_normals)
                 for a, b in zip(bounds[:-1], bounds[1:])]
         if n_chunks == 1:
             parts = [self._process(*args[0])]
         else:
             if self._pool is None:
-                self._pool = ThreadPoolExecutor(self.n_threads, thread_name_prefix='laser')
-            parts = list(self._pool.map(lambda a: self._process(*a), args))
+                self._pool = ThreadPoolExecutor(self.n_threads - 1,
+                                                thread_name_prefix='laser')
+            futures = [self._pool.submit(self._process, *a) for a in args[1:]]
+            parts = [self._process(*args[0])] + [f.result() for f in futures]
         if len(parts) == 1:
             idx, pts, inten, nrm = parts[0]
         else:
@@ -531,10 +604,8 @@ class LaserScanner:
             inten = np.concatenate([p[2] for p in parts])
             nrm = np.concatenate([p[3] for p in parts]) if with_normals else None
         ring = np.take(line, idx)
-        frame_of_point = idx // n
-        cuts = np.searchsorted(frame_of_point, np.arange(k_frames + 1))
-        frame_of_ray = np.arange(total) // n
-        stats = np.bincount(codes.astype(np.intp) + _N_CODES * frame_of_ray,
+        cuts = np.searchsorted(idx, offs)
+        stats = np.bincount(frame_of_ray * _N_CODES + codes,
                             minlength=_N_CODES * k_frames).reshape(k_frames, _N_CODES)
         frames = []
         for k in range(k_frames):
@@ -543,103 +614,154 @@ class LaserScanner:
             rej = RejectCounts(miss=int(st[_MISS]), occluder=int(st[_OCCLUDER]),
                                incidence=int(st[_INCIDENCE]), band=int(st[_BAND]),
                                camera=int(st[_CAMERA]))
+            nk = int(counts[k])
             frames.append(ScanFrame(points=pts[a:b], intensity=inten[a:b], line=ring[a:b],
                                     normals=nrm[a:b] if with_normals else None,
-                                    ray_count=n, hit_count=n - rej.miss, rejects=rej))
+                                    ray_count=nk, hit_count=nk - rej.miss, rejects=rej))
         return frames
 
-    def _process(self, a: int, b: int, ds_all: np.ndarray, dw_all: np.ndarray,
-                 orig_all: np.ndarray, eps_all: Optional[np.ndarray], n_frame: int,
-                 cams: np.ndarray, codes_all: np.ndarray, with_normals: bool
+    def _process(self, a: int, b: int, *args: Any
                  ) -> Tuple[np.ndarray, np.ndarray, np.ndarray, Optional[np.ndarray]]:
-        """Cast and filter rays ``[a, b)`` of a batch (runs in a worker thread).
+        """Cast and filter rays ``[a, b)`` of a batch in cache-sized blocks (a worker).
 
-        Masks are combined over the whole chunk and the survivors gathered once; dot
-        products are written out per component (cheaper than ``einsum`` at this size).
-        Writes each ray's outcome code into ``codes_all[a:b]``.
+        :returns: as :meth:`_process_block`, for all the blocks.
+        """
+        cuts = list(range(a, b, _BLOCK_RAYS)) + [b]
+        parts = [self._process_block(lo, hi, *args) for lo, hi in zip(cuts[:-1], cuts[1:])]
+        if len(parts) == 1:
+            return parts[0]
+        with_normals = args[-1]
+        return (np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]),
+                np.concatenate([p[2] for p in parts]),
+                np.concatenate([p[3] for p in parts]) if with_normals else None)
+
+    def _process_block(self, a: int, b: int, dw_all: np.ndarray, orig_all: np.ndarray,
+                       tmax_all: np.ndarray, dz_all: np.ndarray,
+                       eps_all: Optional[np.ndarray], frame_all: np.ndarray,
+                       cams: np.ndarray, codes_all: np.ndarray, with_normals: bool
+                       ) -> Tuple[np.ndarray, np.ndarray, np.ndarray, Optional[np.ndarray]]:
+        """Cast and filter rays ``[a, b)`` of a batch.
+
+        Filters are evaluated with whole-chunk ufuncs on component views (no per-ray
+        Python, no ``(N, 3)`` temporaries); survivors are gathered once with ``take``.
+        The outcome code of a ray is the number of filters it passed (the filters are
+        nested), written into ``codes_all[a:b]``. Camera rays are Embree occlusion
+        queries along the unnormalised segment point -> camera (``tfar`` just short of
+        1), the second camera only for points the first one sees.
 
         :returns: global ray indices of the points, ``(M, 3)`` points, ``(M,)``
             intensity, ``(M, 3)`` normals or ``None``.
         """
-        ds, dw, orig = ds_all[a:b], dw_all[a:b], orig_all[a:b]
-        eps = None if eps_all is None else eps_all[a:b]
+        dw, orig, dz = dw_all[a:b], orig_all[a:b], dz_all[a:b]
         codes = codes_all[a:b]
-        dz = ds[:, 2]
-        res = self._scene.run(orig, dw, dists=np.float32(self.standoff_max) / dz, output=1)
+        res = self._scene.run(orig, dw, dists=tmax_all[a:b], output=1)
         geom = res['geomID']
         tfar = res['tfar']
         ng = res['Ng']
         hit = geom >= 0
-        codes[:] = _MISS
-        keep = hit if self.measure_occluders else geom == 0
-        codes[keep] = _INCIDENCE
-        codes[hit & ~keep] = _OCCLUDER
+        ok = hit if self.measure_occluders else geom == 0
         with np.errstate(all='ignore'):      # Ng and tfar of missed rays are undefined
-            dot = dw[:, 0] * ng[:, 0] + dw[:, 1] * ng[:, 1] + dw[:, 2] * ng[:, 2]
-            nn2 = ng[:, 0] * ng[:, 0] + ng[:, 1] * ng[:, 1] + ng[:, 2] * ng[:, 2]
-            keep &= dot * dot >= np.float32(self._cos_max_inc ** 2) * nn2
-            codes[keep] = _BAND
-            tn = tfar + np.float32(self.accuracy) * eps if eps is not None else tfar
-            zn = tn * dz
-            keep &= zn >= np.float32(self.standoff_min)
-            keep &= zn <= np.float32(self.standoff_max)
-        idx = np.flatnonzero(keep)
+            gx, gy, gz = ng[:, 0], ng[:, 1], ng[:, 2]
+            dot = dw[:, 0] * gx
+            tmp = dw[:, 1] * gy
+            dot += tmp
+            np.multiply(dw[:, 2], gz, out=tmp)
+            dot += tmp
+            nn2 = gx * gx
+            np.multiply(gy, gy, out=tmp)
+            nn2 += tmp
+            np.multiply(gz, gz, out=tmp)
+            nn2 += tmp
+            # incidence: cos^2 >= cos_max^2 without a square root
+            np.multiply(dot, dot, out=tmp)
+            lim = nn2 * np.float32(self._cos_max_inc ** 2)
+            ok_inc = np.greater_equal(tmp, lim)
+            ok_inc &= ok
+            if eps_all is None:
+                tn = tfar
+            else:
+                tn = eps_all[a:b] * np.float32(self.accuracy)
+                tn += tfar
+            np.multiply(tn, dz, out=tmp)     # noisy depth along the viewing axis
+            ok_band = np.greater_equal(tmp, np.float32(self.standoff_min))
+            ok_band &= tmp <= np.float32(self.standoff_max)
+            ok_band &= ok_inc
+        # outcome code = number of nested filters passed (see _MISS ... _KEPT)
+        np.add(hit.view(np.int8), ok.view(np.int8), out=codes)
+        codes += ok_inc.view(np.int8)
+        codes += ok_band.view(np.int8)
+        idx = np.flatnonzero(ok_band)
         d = np.take(dw, idx, axis=0)
-        dot = np.take(dot, idx)
-        inv_len = 1.0 / np.sqrt(np.take(nn2, idx))
-        cos_i = np.abs(dot) * inv_len
-        # unit normal facing the scanner (against the ray)
-        nrm = np.take(ng, idx, axis=0)
-        nrm *= (np.copysign(inv_len, dot) * np.float32(-1.0))[:, None]
-        tn = np.take(tn, idx)
         o = np.take(orig, idx, axis=0)
+        nrm = np.take(ng, idx, axis=0)
+        tn = np.take(tn, idx)
+        dot = np.take(dot, idx)
+        inv_len = np.take(nn2, idx)
+        np.sqrt(inv_len, out=inv_len)
+        np.divide(np.float32(1.0), inv_len, out=inv_len)
+        cos_i = np.abs(dot)
+        cos_i *= inv_len
+        # unit normal facing the scanner (against the ray)
+        np.copysign(inv_len, dot, out=inv_len)
+        np.negative(inv_len, out=inv_len)
+        nrm *= inv_len[:, None]
         if self.check_cameras and idx.shape[0] > 0:
-            codes[idx] = _CAMERA
-            t = np.take(tfar, idx)
-            start = d * t[:, None]
-            start += o                                              # exact hit points
-            start += nrm * np.float32(_SURFACE_EPS)
-            m = start.shape[0]
-            if cams.shape[0] == 1:
-                cam = cams[0][:, None, :]                            # (2, 1, 3)
-            else:
-                cam = np.take(cams, (idx + a) // n_frame, axis=0).transpose(1, 0, 2)
-            vec = cam - start[None, :, :]                            # (2, m, 3)
-            dist = np.sqrt(vec[..., 0] ** 2 + vec[..., 1] ** 2 + vec[..., 2] ** 2)
-            vec /= dist[..., None]
-            dist -= np.float32(_SURFACE_EPS)
-            fdot = vec[..., 0] * nrm[:, 0] + vec[..., 1] * nrm[:, 1] + vec[..., 2] * nrm[:, 2]
-            facing = (fdot[0] > 0.0) & (fdot[1] > 0.0)
-            if np.all(facing):
-                fi = None
-                k = m
-                starts = np.concatenate([start, start])
-                dirs = vec.reshape(2 * m, 3)
-                tmax = dist.reshape(2 * m)
-            else:
-                fi = np.flatnonzero(facing)
-                k = fi.shape[0]
-                starts = np.take(start, fi, axis=0)
-                starts = np.concatenate([starts, starts])
-                dirs = np.ascontiguousarray(np.take(vec, fi, axis=1).reshape(2 * k, 3))
-                tmax = np.ascontiguousarray(np.take(dist, fi, axis=1).reshape(2 * k))
-            if k > 0:
-                occ = self._scene.run(starts, dirs, dists=tmax, query='OCCLUDED')
-                visible = occ[:k] < 0
-                visible &= occ[k:] < 0
-                sel = np.flatnonzero(visible) if fi is None else fi[visible]
-            else:
-                sel = np.zeros(0, dtype=np.intp)
-            if sel.shape[0] < m:
-                idx, d, cos_i, tn, nrm, o = (np.take(x, sel, axis=0)
-                                             for x in (idx, d, cos_i, tn, nrm, o))
-        codes[idx] = _KEPT
+            sel = self._cameras_see(idx, a, d, o, np.take(tfar, idx), nrm, frame_all, cams)
+            if sel.shape[0] < idx.shape[0]:
+                idx, d, o, tn, cos_i, nrm = (np.take(x, sel, axis=0)
+                                             for x in (idx, d, o, tn, cos_i, nrm))
+        if idx.shape[0]:
+            codes[idx] += 1                  # passed the camera test (or none is made)
         pts = d * tn[:, None]
         pts += o
-        rr = np.float32(self.standoff) / tn
-        inten = cos_i * rr * rr
-        return (idx + a, pts, inten.astype(np.float32, copy=False),
-                nrm if with_normals else None)
+        rr = np.divide(np.float32(self.standoff), tn)
+        rr *= rr
+        rr *= cos_i
+        return idx + a, pts, rr, nrm if with_normals else None
+
+    def _cameras_see(self, idx: np.ndarray, a: int, d: np.ndarray, o: np.ndarray,
+                     t: np.ndarray, nrm: np.ndarray, frame_all: np.ndarray,
+                     cams: np.ndarray) -> np.ndarray:
+        """Stereo visibility of ``m`` surface points (a face test, then Embree occlusion).
+
+        :param idx: ``(m,)`` ray indices within the chunk starting at ray ``a``.
+        :param d: ``(m, 3)`` ray directions; ``o`` ``(m, 3)`` origins; ``t`` ``(m,)`` exact
+            hit parameters; ``nrm`` ``(m, 3)`` unit normals facing the scanner.
+        :param frame_all: frame index of every ray of the batch.
+        :param cams: ``(2, K, 3)`` camera centres per frame (workpiece frame).
+        :returns: indices into ``idx`` of the points both cameras see.
+        """
+        start = d * t[:, None]
+        start += o                                                   # exact hit points
+        start += nrm * np.float32(_SURFACE_EPS)
+        single = cams.shape[1] == 1
+        fr = None if single else np.take(frame_all, idx + a)
+        vecs = []
+        facing = None
+        for c in range(2):
+            cam = cams[c] if single else np.take(cams[c], fr, axis=0)
+            vec = np.subtract(cam, start)                            # point -> camera
+            f = vec[:, 0] * nrm[:, 0]
+            f += vec[:, 1] * nrm[:, 1]
+            f += vec[:, 2] * nrm[:, 2]
+            facing = f > 0.0 if facing is None else facing & (f > 0.0)
+            vecs.append(vec)
+        sel = np.flatnonzero(facing)
+        m = idx.shape[0]
+        for vec in vecs:
+            if sel.shape[0] == 0:
+                break
+            if sel.shape[0] == m:
+                s_start, s_vec = start, vec
+            else:
+                s_start, s_vec = np.take(start, sel, axis=0), np.take(vec, sel, axis=0)
+            # segment start -> camera: the direction is unnormalised, so tfar < 1 ends
+            # it just short of the camera centre
+            occ = self._scene.run(s_start, s_vec, dists=_CAMERA_TFAR, query='OCCLUDED')
+            free = occ < 0
+            if not np.all(free):
+                sel = sel[free]
+        return sel
 
     def close(self) -> None:
         """Stop the worker threads (the scanner stays usable; a new pool starts lazily)."""

@@ -25,7 +25,7 @@ from casescan_scanner_sim.core.world import Contact, SimWorld
 from casescan_scanner_sim.errors import ReachError
 
 __all__ = ['ReachReport', 'check_reachability', 'max_joint_speed_ratio', 'paper_like_rings',
-           'RingPoses']
+           'RingPoses', 'mount_equivalent_poses']
 
 
 @dataclass
@@ -46,6 +46,14 @@ class ReachReport:
     :param tool0: ``(N, 4, 4)`` ``tool0`` targets in ``base_link``.
     :param start_branch: the branch chosen for the path.
     :param checked_points: number of robot configurations checked for collision.
+    :param flipped: indices whose pose was turned by 180 deg about the scanner's viewing
+        axis to keep the flange above the scanner (see ``allow_view_flip``).
+    :param poses_used: ``(N, 4, 4)`` scanner poses (workpiece frame) actually checked, the
+        flips applied; hand these to the executor.
+    :param flange_below: indices whose ``tool0`` z axis points upward by more than 30 deg
+        (the robot would have to hold the tool from below; with the default 90 deg bracket
+        this means the scanner's y axis points up the wall: reverse that ring's travel
+        direction). A hint, not a failure by itself.
     """
 
     q: np.ndarray
@@ -58,6 +66,9 @@ class ReachReport:
     tool0: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 4)))
     start_branch: int = -1
     checked_points: int = 0
+    flange_below: List[int] = field(default_factory=list)
+    flipped: List[int] = field(default_factory=list)
+    poses_used: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 4)))
 
     @property
     def ok(self) -> bool:
@@ -75,7 +86,8 @@ class ReachReport:
         :returns: text.
         """
         n = self.q.shape[0]
-        lines = [f'{n} poses: {n - len(self.unreachable)} reachable, '
+        lines = [f'{n} poses ({len(self.flipped)} turned about the view axis): '
+                 f'{n - len(self.unreachable)} reachable, '
                  f'{len(self.unreachable)} unreachable, '
                  f'{len(self.collision_indices())} with contacts, '
                  f'{len(self.joint_jumps)} joint jumps, {len(self.motion_failures)} motion '
@@ -98,6 +110,10 @@ class ReachReport:
             lines.append(f'  joint jumps at {self.joint_jumps[:12]}')
         if self.motion_failures:
             lines.append(f'  motion failures: {self.motion_failures[:6]}')
+        if self.flange_below:
+            lines.append(f'  hint: tool0 z points upward at {len(self.flange_below)} poses, '
+                         f'e.g. {self.flange_below[:12]} (scanner held from below; with the '
+                         '90 deg bracket reverse the travel direction of those rings)')
         return '\n'.join(lines)
 
 
@@ -153,7 +169,8 @@ def check_reachability(poses_workpiece: np.ndarray, layout: CellLayout,
                        casing_mesh=None, interpolate: bool = True, max_step: float = 0.05,
                        max_angle_step: float = math.radians(5.0),
                        jump_threshold: float = math.radians(45.0),
-                       margin: Optional[float] = None) -> ReachReport:
+                       margin: Optional[float] = None,
+                       allow_view_flip: bool = True) -> ReachReport:
     """Check that the robot reaches every scanner pose without collision.
 
     :param poses_workpiece: ``(N, 4, 4)`` scanner poses in the workpiece frame, in path order.
@@ -171,6 +188,8 @@ def check_reachability(poses_workpiece: np.ndarray, layout: CellLayout,
     :param max_angle_step: interpolation step of orientation and yaw, rad.
     :param jump_threshold: weighted joint step (rad) above which a step counts as a jump.
     :param margin: clearance, m; None = the layout's.
+    :param allow_view_flip: turn a pose by 180 deg about its viewing axis when that keeps
+        the flange above the scanner (see :func:`mount_equivalent_poses`).
     :returns: :class:`ReachReport`.
     :raises ReachError: on malformed input.
     """
@@ -194,11 +213,18 @@ def check_reachability(poses_workpiece: np.ndarray, layout: CellLayout,
     base_inv = layout.base_from_world()
     mount_inv = tf.invert_transform(layout.scanner_mount)
     W = layout.world_from_workpiece_batch(yaw)
+    flipped: List[int] = []
+    if allow_view_flip:
+        P, flip = mount_equivalent_poses(P, layout, yaw)
+        flipped = [int(i) for i in np.nonzero(flip)[0]]
     targets = base_inv[None] @ W @ P @ mount_inv[None]
     path = kin.inverse_path(targets, q_start=q_start, jump_threshold=jump_threshold)
+    tool_z_world = (W @ P @ mount_inv[None])[:, 2, 2]
+    flange_below = [int(i) for i in np.nonzero(tool_z_world > math.sin(math.radians(30.0)))[0]]
     report = ReachReport(q=path.q, unreachable=path.unreachable, collisions=[],
                          joint_jumps=path.joint_jumps, branch=path.branch, yaw=yaw,
-                         tool0=targets, start_branch=path.start_branch)
+                         tool0=targets, start_branch=path.start_branch,
+                         flange_below=flange_below, flipped=flipped, poses_used=P)
     own_world = None
     if check_collision:
         if world is None:
@@ -216,6 +242,41 @@ def check_reachability(poses_workpiece: np.ndarray, layout: CellLayout,
     if interpolate and not check_collision:
         _check_motions_ik(report, P, yaw, layout, kin, max_step, max_angle_step)
     return report
+
+
+#: 180 deg about the scanner's z (viewing) axis.
+_FLIP_Z = np.diag([-1.0, -1.0, 1.0, 1.0])
+
+
+def mount_equivalent_poses(poses_workpiece: np.ndarray, layout: CellLayout,
+                           positioner_yaw: Optional[np.ndarray] = None
+                           ) -> Tuple[np.ndarray, np.ndarray]:
+    """Turn poses by 180 deg about their viewing axis where that keeps the flange on top.
+
+    The scanner's field (0.25 m x 0.275 m, fan and sector symmetric about the viewing axis)
+    and its laser pattern are symmetric under a half turn about z, so a pose and its half
+    turn measure the same surface; only the robot's side of the scanner differs. With an
+    angled bracket the planner's frame convention (x = travel direction) can put the flange
+    below the scanner (e.g. inner rings travelling counter-clockwise have y up): those poses
+    are replaced by their half turn whenever it makes the ``tool0`` z axis point more
+    downward in the world.
+
+    :param poses_workpiece: ``(N, 4, 4)`` scanner poses in the workpiece frame.
+    :param layout: cell (mount, workpiece placement).
+    :param positioner_yaw: ``(N,)`` turntable yaw, rad (None = layout yaw).
+    :returns: ``(poses, flipped)``: the poses to use ``(N, 4, 4)`` and a ``(N,)`` bool mask.
+    """
+    P = np.asarray(poses_workpiece, dtype=float)
+    yaw = np.full(P.shape[0], layout.yaw) if positioner_yaw is None else \
+        np.asarray(positioner_yaw, dtype=float)
+    W = layout.world_from_workpiece_batch(yaw)
+    mount_inv = tf.invert_transform(layout.scanner_mount)
+    up_now = (W @ P @ mount_inv[None])[:, 2, 2]
+    up_flip = (W @ P @ _FLIP_Z[None] @ mount_inv[None])[:, 2, 2]
+    flip = up_flip < up_now - 1e-9
+    out = P.copy()
+    out[flip] = P[flip] @ _FLIP_Z
+    return out, flip
 
 
 def _move_targets(Pa, Pb, ya, yb, layout, max_step, max_angle):
@@ -415,4 +476,3 @@ def describe_unreachable(report: ReachReport) -> str:
     for i, r in report.unreachable:
         groups.setdefault(r, []).append(i)
     return '; '.join(f'{r}: {idx}' for r, idx in groups.items())
-

@@ -174,8 +174,11 @@ LINK_SHAPES: Dict[str, Tuple[Shape, ...]] = {
     'link_2': (Shape('box', (0.32, 0.36, 1.30), (0.0, 0.0, 0.5625)),),
     # Elbow housing with the wrist motors behind it (joint-4 axis 0.2 m above joint 3).
     'link_3': (Shape('box', (0.72, 0.44, 0.44), (-0.09, 0.0, 0.17)),),
-    # Forearm tube along x, up to the wrist fork.
-    'link_4': (Shape('cylinder', (0.14, 0.72), (0.63, 0.0, 0.0), _ALONG_X),),
+    # Forearm tube along x, then the wrist fork: two cheeks beside the joint-5 housing
+    # (|y| 0.13-0.18 m), so the flange can swing through the fork up to q5 = +/-130 deg.
+    'link_4': (Shape('cylinder', (0.14, 0.58), (0.56, 0.0, 0.0), _ALONG_X),
+               Shape('box', (0.34, 0.05, 0.22), (1.02, 0.155, 0.0)),
+               Shape('box', (0.34, 0.05, 0.22), (1.02, -0.155, 0.0))),
     # Wrist housing around joint 5 and the neck to the flange.
     'link_5': (Shape('cylinder', (0.12, 0.26), (0.0, 0.0, 0.0), _ALONG_Y),
                Shape('cylinder', (0.10, 0.17), (0.085, 0.0, 0.0), _ALONG_X)),

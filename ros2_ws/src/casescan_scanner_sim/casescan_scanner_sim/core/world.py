@@ -162,7 +162,7 @@ class SimWorld:
     # ------------------------------------------------------------------ building
     @property
     def client(self) -> bullet_client.BulletClient:
-        """The PyBullet client (DIRECT).
+        """Return the PyBullet client, connected in DIRECT mode.
 
         :raises WorldError: after :meth:`close`.
         """
@@ -343,11 +343,11 @@ class SimWorld:
     # ------------------------------------------------------------------ state
     @property
     def body_names(self) -> Dict[int, str]:
-        """PyBullet body id -> body name."""
+        """Map of PyBullet body id -> body name."""
         return dict(self._names)
 
     def body_id(self, name: str) -> int:
-        """PyBullet id of a named body.
+        """Return the PyBullet id of a named body.
 
         :param name: body name.
         :returns: body unique id.
