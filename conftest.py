@@ -135,7 +135,7 @@ class RosTestNode:
 
 @pytest.fixture
 def ros_node(request: pytest.FixtureRequest) -> Iterator[RosTestNode]:
-    """A fresh rclpy test node (own context) for one test."""
+    """Give one test a fresh rclpy test node in a context of its own."""
     name = 'casescan_test_' + ''.join(c if c.isalnum() else '_' for c in request.node.name)[:40]
     test_node = RosTestNode(name)
     try:
@@ -271,6 +271,10 @@ class NodeProcess:
                 os.killpg(self.proc.pid, signal.SIGKILL)
                 self.proc.wait(5)
         self._reader.join(2)
+        if self.proc.returncode != 0:
+            # Shown by pytest with the failing test's captured output.
+            print(f'--- {self.argv[0]} exited with {self.proc.returncode}; its output:\n'
+                  f'{self.output()[-6000:]}')
         return self.proc.returncode
 
 

@@ -1,4 +1,4 @@
-"""Benchmark: whether the recorder keeps up with PointCloud2 at 480,000 points/s."""
+"""Benchmark: whether the recorder keeps up with PointCloud2 at 480,000 points/s.
 
 Starts the recorder executable and a publisher process that sends PointCloud2 messages
 (x, y, z, intensity float32 + ring uint16, 18 bytes a point) at ``--rate`` points/s in

@@ -18,7 +18,14 @@ setup(
     zip_safe=True,
     maintainer='casescan maintainers',
     maintainer_email='maintainers@casescan.dev',
-    description="Bringup of casescan: launch files, configuration, the session runner, the rosbag2 recorder and the coverage and wall-thickness report.",
+    description=(
+        "Bringup of casescan: launch files, configuration, the session runner, the "
+        "rosbag2 recorder and the coverage and wall-thickness report."),
     license='Apache-2.0',
-    entry_points={'console_scripts': ['session = casescan_bringup.session:main', 'recorder = casescan_bringup.recorder_node:main', 'report = casescan_bringup.report_cli:main', 'casescan-report = casescan_bringup.report_cli:main']},
+    entry_points={'console_scripts': [
+        'session = casescan_bringup.session:main',
+        'recorder = casescan_bringup.recorder_node:main',
+        'report = casescan_bringup.report_cli:main',
+        'casescan-report = casescan_bringup.report_cli:main',
+    ]},
 )

@@ -18,7 +18,10 @@ setup(
     zip_safe=True,
     maintainer='casescan maintainers',
     maintainer_email='maintainers@casescan.dev',
-    description="Scan-path planner of casescan: the paper's annular ring model of conical casings, overlap compensation, inner rings, robot program export, and the planner node.",
+    description=(
+        "Scan-path planner of casescan: the paper's annular ring model of conical "
+        "casings, overlap compensation, inner rings, robot program export, and the "
+        "planner node."),
     license='Apache-2.0',
     entry_points={'console_scripts': ['planner_node = casescan_planner.planner_node:main']},
 )

@@ -18,7 +18,12 @@ setup(
     zip_safe=True,
     maintainer='casescan maintainers',
     maintainer_email='maintainers@casescan.dev',
-    description="Simulator of the casescan cell: IRB 6700 robot with closed-form IK, casing, positioner, optical tracker and an Embree laser scanner, and the scanner_sim node.",
+    description=(
+        "Simulator of the casescan cell: IRB 6700 robot with closed-form IK, casing, "
+        "positioner, optical tracker and an Embree laser scanner, and the scanner_sim "
+        "node."),
     license='Apache-2.0',
-    entry_points={'console_scripts': ['scanner_sim_node = casescan_scanner_sim.scanner_sim_node:main']},
+    entry_points={'console_scripts': [
+        'scanner_sim_node = casescan_scanner_sim.scanner_sim_node:main',
+    ]},
 )

@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any, Optional
 
 import rclpy
+from rclpy._rclpy_pybind11 import RCLError
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from rclpy.executors import ExternalShutdownException
@@ -270,6 +271,11 @@ def main(args: Optional[list[str]] = None) -> int:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RCLError:
+        # A signal can shut the context down while the executor builds its wait set;
+        # that is a clean stop. With the context still valid it is a real error.
+        if rclpy.ok():
+            raise
     except BringupError as exc:
         print(f'casescan_recorder: error: {exc}', file=sys.stderr)
         code = 1

@@ -14,6 +14,7 @@ import threading
 from typing import Any, Dict, List, Optional
 
 import rclpy
+from rclpy._rclpy_pybind11 import RCLError
 from rcl_interfaces.msg import (
     FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult)
 from rclpy.exceptions import ParameterException
@@ -364,6 +365,11 @@ def main(args: Optional[List[str]] = None) -> int:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RCLError:
+        # A signal can shut the context down while the executor builds its wait set;
+        # that is a clean stop. With the context still valid it is a real error.
+        if rclpy.ok():
+            raise
     except (IoError, ParameterException) as exc:
         print(f'casescan_io: invalid parameters: {exc}', file=sys.stderr)
         code = 2

@@ -19,6 +19,7 @@ import sys
 from typing import Any, Dict, List, Optional, Tuple
 
 import rclpy
+from rclpy._rclpy_pybind11 import RCLError
 from casescan_msgs.msg import ScanPlan as ScanPlanMsg
 from casescan_msgs.srv import PlanScan
 from geometry_msgs.msg import PoseArray
@@ -284,6 +285,11 @@ def main(args: Optional[List[str]] = None) -> None:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RCLError:
+        # A signal can shut the context down while the executor builds its wait set;
+        # that is a clean stop. With the context still valid it is a real error.
+        if rclpy.ok():
+            raise
     except PlannerError as exc:
         print(f'casescan_planner: {exc}', file=sys.stderr)
         code = 1

@@ -189,7 +189,7 @@ class ScannerSimNode(Node):
               'tool0 -> scanner translation, m')
         other('scanner.mount_rpy', [float(v) for v in tf.rpy_from_matrix(mnt[:3, :3])],
               'tool0 -> scanner rotation (roll, pitch, yaw), rad')
-        it('tracker.min_targets', 4, 1, 12, 'visible targets needed for tracking')
+        it('tracker.min_targets', 4, 1, 20, 'visible targets needed for tracking')
         fl('tracker.sigma_position', 3e-5, 0.0, 0.01, 'tracker position noise, m')
         fl('tracker.sigma_orientation', 5e-6, 0.0, 0.01, 'tracker orientation noise, rad')
         it('seed', -1, -1, 2 ** 31 - 1, 'random seed, -1 = random')

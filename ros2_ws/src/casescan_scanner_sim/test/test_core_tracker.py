@@ -76,7 +76,7 @@ def world():
 
 def test_default_targets_on_body_faces():
     pts, nrm = default_targets()
-    assert pts.shape == (12, 3) and nrm.shape == (12, 3)
+    assert pts.shape == (20, 3) and nrm.shape == (20, 3)
     assert np.allclose(np.linalg.norm(nrm, axis=1), 1.0)
     # every target sits on the face its normal points out of
     sx, sy, sz = SCANNER_BODY_SIZE
@@ -183,7 +183,7 @@ def test_measurement_noise_statistics():
 
 
 @pytest.mark.parametrize('kwargs', [dict(near=3.0, far=2.0), dict(min_targets=0),
-                                    dict(min_targets=13), dict(half_angle_h=2.0),
+                                    dict(min_targets=21), dict(half_angle_h=2.0),
                                     dict(pose=np.eye(3))])
 def test_bad_parameters(kwargs):
     args = dict(pose=_tracker_pose())

@@ -276,9 +276,9 @@ DEFAULT_WORKPIECE_HEIGHT = 0.65
 DEFAULT_FIXTURE_HEIGHT = 0.16
 #: Tracker placement in the default cell: horizontal distance from the casing axis (m),
 #: world azimuth (rad; the robot stands at azimuth pi), height of the tracker origin (m).
-DEFAULT_TRACKER_DISTANCE = 2.4
-DEFAULT_TRACKER_AZIMUTH = math.radians(115.0)
-DEFAULT_TRACKER_HEIGHT = 3.3
+DEFAULT_TRACKER_DISTANCE = 2.2
+DEFAULT_TRACKER_AZIMUTH = math.radians(130.0)
+DEFAULT_TRACKER_HEIGHT = 3.5
 
 
 def default_cell() -> CellLayout:
@@ -297,9 +297,13 @@ def default_cell() -> CellLayout:
     * the turntable presents the scanned patch to the robot: outer-wall poses at world
       azimuth pi (between casing and robot, scanner looking at the axis), inner-wall poses
       at azimuth 0 (the far wall, the scanner inside looking away from the robot);
-    * tracker 2.4 m from the casing axis at azimuth 115 deg (beside the robot), 3.3 m high,
+    * tracker 2.2 m from the casing axis at azimuth 130 deg (beside the robot), 3.5 m high,
       looking at a point between the outer and inner scan regions (it sees the outer scan
-      region from the side and looks over the rim into the casing);
+      region from the side and looks over the rim into the casing). Chosen with the
+      executor's tracked fraction: at 2.4 m / 115 deg / 3.3 m the line of sight to the
+      lowest inner ring grazed the near rim and the back face of the scanner faced away;
+      here every ring, the lowest inner one included, keeps six or more of the scanner's
+      twenty targets in view (:func:`~casescan_scanner_sim.core.tracker.default_targets`);
     * clearance margin 0.02 m.
 
     The layout study (docs, reach tests) explains the choice: with a straight mount the

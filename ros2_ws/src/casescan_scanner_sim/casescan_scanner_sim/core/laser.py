@@ -30,7 +30,7 @@ turns that into ray casting:
   ``max_incidence`` (default 70 deg).
 * **Stereo visibility.** Two camera centres at ``+/- camera_baseline / 2`` along the
   scanner's ``camera_axis`` (``x`` by default); a point is kept only when the surface
-  faces both cameras and one batched Embree occlusion query finds nothing between the
+  faces both cameras and Embree occlusion queries find nothing between the
   point and either camera (self-occlusion by ribs and bosses, extra occluder meshes).
   Camera fields of view are not modelled (the cameras are assumed to see the whole laser
   field).
@@ -39,10 +39,16 @@ turns that into ray casting:
 * **Intensity.** ``cos(incidence) * (standoff / range) ** 2``: 1 at normal incidence at
   the best standoff, Lambertian with an inverse-square fall-off elsewhere.
 
-All work per frame is vectorised: one Embree intersection call for the frame's rays and
-one occlusion call for the surviving points (two rays each), per worker thread; frames
-are split over ``n_threads`` threads (Embree releases the GIL). The raw cast is exposed
-as :meth:`LaserScanner.cast` for benchmarks and tests.
+All work is vectorised over a batch of frames: the pattern of all frames is sampled at
+once, the rays are split over ``n_threads`` workers (embreex releases the GIL in
+``run``, so the casts of the workers run in parallel), and each worker casts and filters
+blocks of rays small enough for the caches: one Embree closest-hit call per block, then
+one Embree occlusion call per camera for the points that face both cameras (the second
+camera only for the points the first one sees). Camera rays run from the point (offset
+off the surface along its normal) to the camera centre along the unnormalised segment,
+so ``tfar`` just below 1 stops them at the camera. Results do not depend on the number
+of threads. The raw cast is exposed as :meth:`LaserScanner.cast` for benchmarks and
+tests.
 """
 from __future__ import annotations
 
@@ -71,7 +77,7 @@ _N_CODES = 6
 #: Frames with fewer rays than this are not split over threads (overhead dominates).
 _MIN_RAYS_PER_THREAD = 2048
 #: Rays filtered per block inside a worker: the block's temporaries stay in the caches.
-_BLOCK_RAYS = 16384
+_BLOCK_RAYS = 8192
 
 
 class LaserError(ValueError):

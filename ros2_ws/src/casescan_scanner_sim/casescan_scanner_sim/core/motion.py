@@ -13,9 +13,18 @@ trigger output is high during it). :class:`MotionProgram` turns the plan into a 
   ``s = 3 u**2 - 2 u**3``.
 * ``RISE``, ``APPROACH``, ``RETREAT``: linear transit moves at ``transit_speed`` with the
   same acceleration limit.
-* ``POSITIONER`` (program-internal, not a plan kind): the positioner turns the casing when
-  the plan's ``positioner_yaw`` changes between two poses; the scanner stays at rest in the
-  workpiece frame (coordinated motion) and the trigger is low.
+* Turntable indexing: when the plan's ``positioner_yaw`` changes between two poses and the
+  motion into the later pose is an ``ADJUST``, ``RISE`` or ``APPROACH``, the turntable turns
+  *during* that motion (coordinated motion: the yaw follows its own trapezoidal profile at
+  ``positioner_speed`` / ``positioner_accel`` from the start of the segment, which is
+  stretched when the turn needs longer). The turntable never turns during a scan move.
+* ``POSITIONER`` (program-internal, not a plan kind): a yaw change in front of a ``SCAN``
+  or ``RETREAT`` motion gets a segment of its own, before it, in which only the positioner
+  turns; the scanner stays at rest in the workpiece frame and the trigger is low.
+* Arcs: a plan may carry ``arc`` (``(N,)`` rad, optional): the motion into pose ``i``
+  then also turns about the workpiece z axis by ``arc[i]`` (a transit around the casing,
+  used by the executor to skip unreachable poses); position and orientation are
+  interpolated in the frame turning with the arc.
 
 Every linear segment also interpolates the orientation (slerp, same path parameter); when
 the rotation needs longer than the translation at ``rotation_speed`` / ``rotation_accel``,
@@ -109,6 +118,59 @@ def trapezoid_position(t: float, length: float, speed: float, accel: float) -> f
     return length - 0.5 * accel * rest * rest
 
 
+def trapezoid_positions(t: np.ndarray, length: float, speed: float,
+                        accel: float) -> np.ndarray:
+    """Vectorised :func:`trapezoid_position`: distance covered at times ``t`` ``(K,)``.
+
+    :param t: times since the start of the move, s (clamped to the move).
+    :param length: distance of the move (m or rad).
+    :param speed: cruise speed limit.
+    :param accel: acceleration limit (``inf`` allowed).
+    :returns: ``(K,)`` distances in ``[0, length]``.
+    """
+    t = np.asarray(t, dtype=float)
+    total = trapezoid_duration(length, speed, accel)
+    if total <= 0.0:
+        return np.full(t.shape, float(length))
+    t = np.clip(t, 0.0, total)
+    if not math.isfinite(accel):
+        return length * t / total
+    if length >= speed * speed / accel:
+        t_ramp = speed / accel
+        peak = speed
+    else:
+        t_ramp = 0.5 * total
+        peak = accel * t_ramp
+    rest = total - t
+    return np.where(t <= t_ramp, 0.5 * accel * t * t,
+                    np.where(t <= total - t_ramp,
+                             0.5 * accel * t_ramp * t_ramp + peak * (t - t_ramp),
+                             length - 0.5 * accel * rest * rest))
+
+
+def slerp_many(q0: np.ndarray, q1: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Spherical linear interpolation at many path parameters, shortest arc.
+
+    :param q0: start orientation (x, y, z, w), ``(4,)``.
+    :param q1: end orientation, ``(4,)``.
+    :param s: ``(K,)`` path parameters in ``[0, 1]``.
+    :returns: ``(K, 4)`` unit quaternions.
+    """
+    q0 = np.asarray(q0, dtype=float)
+    q1 = np.asarray(q1, dtype=float)
+    d = float(np.dot(q0, q1))
+    if d < 0.0:
+        q1 = -q1
+        d = -d
+    s = np.asarray(s, dtype=float)[:, None]
+    if d > 1.0 - 1e-12:
+        out = q0 + s * (q1 - q0)
+    else:
+        theta = math.acos(min(1.0, d))
+        out = (np.sin((1.0 - s) * theta) * q0 + np.sin(s * theta) * q1) / math.sin(theta)
+    return out / np.linalg.norm(out, axis=1, keepdims=True)
+
+
 def slerp(q0: np.ndarray, q1: np.ndarray, s: float) -> np.ndarray:
     """Spherical linear interpolation of unit quaternions (x, y, z, w), shortest arc.
 
@@ -153,6 +215,12 @@ class Segment:
     :param profile_length: length of the governing profile (m or rad).
     :param profile_speed: cruise speed of the governing profile.
     :param profile_accel: acceleration of the governing profile.
+    :param yaw_time: > 0: the yaw follows its own trapezoidal profile of this duration from
+        ``t_start`` (turntable indexing during a transit or adjustment); 0: the yaw follows
+        the path parameter.
+    :param yaw_speed: speed limit of that yaw profile, rad/s.
+    :param yaw_accel: acceleration limit of that yaw profile, rad/s^2.
+    :param arc: turn about the workpiece z axis during the segment, rad (0: straight).
     """
 
     index: int
@@ -174,6 +242,10 @@ class Segment:
     profile_length: float = 0.0
     profile_speed: float = 1.0
     profile_accel: float = math.inf
+    yaw_time: float = 0.0
+    yaw_speed: float = DEFAULT_POSITIONER_SPEED
+    yaw_accel: float = DEFAULT_POSITIONER_ACCEL
+    arc: float = 0.0
 
     @property
     def duration(self) -> float:
@@ -182,15 +254,31 @@ class Segment:
 
     def fraction(self, t: float) -> float:
         """Path parameter ``s`` in ``[0, 1]`` at program time ``t`` (s)."""
+        return float(self.fractions(np.array([t], dtype=float))[0])
+
+    def fractions(self, t: np.ndarray) -> np.ndarray:
+        """Path parameter ``s`` in ``[0, 1]`` at program times ``t`` ``(K,)`` s."""
+        t = np.asarray(t, dtype=float)
         if self.duration <= 0.0:
-            return 1.0
-        u = min(max((t - self.t_start) / self.duration, 0.0), 1.0)
+            return np.ones_like(t)
+        u = np.clip((t - self.t_start) / self.duration, 0.0, 1.0)
         if self.profile == 'smooth':
             return u * u * (3.0 - 2.0 * u)
         if self.profile_length <= 0.0:
             return u
-        return trapezoid_position(t - self.t_start, self.profile_length, self.profile_speed,
-                                  self.profile_accel) / self.profile_length
+        return trapezoid_positions(t - self.t_start, self.profile_length, self.profile_speed,
+                                   self.profile_accel) / self.profile_length
+
+    def yaws(self, t: np.ndarray, s: np.ndarray) -> np.ndarray:
+        """Positioner yaw (rad) at program times ``t`` with path parameters ``s``."""
+        if self.yaw1 == self.yaw0:
+            return np.full(np.shape(t), float(self.yaw0))
+        if self.yaw_time > 0.0:
+            turn = abs(self.yaw1 - self.yaw0)
+            frac = trapezoid_positions(np.asarray(t, dtype=float) - self.t_start, turn,
+                                       self.yaw_speed, self.yaw_accel) / turn
+            return self.yaw0 + frac * (self.yaw1 - self.yaw0)
+        return self.yaw0 + s * (self.yaw1 - self.yaw0)
 
 
 @dataclass(frozen=True)

@@ -41,27 +41,39 @@ def default_targets() -> Tuple[np.ndarray, np.ndarray]:
 
     The body is the box of :data:`robot_model.SCANNER_BODY_SIZE` (``sx x sy x sz``, m)
     whose front face is centred on the optical origin: ``x in [-sx/2, sx/2]``,
-    ``y in [-sy/2, sy/2]``, ``z in [-sz, 0]``; the bracket to the flange leaves the centre
-    of the back face. Twelve targets, set back from the edges: three on each side face
-    (``+y``, ``-y``), two on each end face (``+x``, ``-x``) and two on the back face
-    (``-z``) beside the bracket.
+    ``y in [-sy/2, sy/2]``, ``z in [-sz, 0]``. Twenty targets, as on a MetraSCAN-class
+    scanner whose targets surround the body so that two faces or more face the tracker in
+    any working posture:
 
-    :returns: ``(positions (12, 3) m, normals (12, 3) unit)``, scanner frame.
+    * four on each side face (``+y``, ``-y``), near the ends (``x = +-0.4 sx``) and near the
+      front and back edges (``z = -0.2 sz``, ``-0.8 sz``): with an angled bracket the
+      mount sits in the middle of one side face (the 90 deg bracket holds the ``-y`` face),
+      and targets near the ends stay clear of the bracket and the flange (radius 0.10 m);
+    * four on each end face (``+x``, ``-x``), a 2 x 2 grid at ``y = +-sy/4``,
+      ``z = -0.25 sz``, ``-0.75 sz``;
+    * four on the back face (``-z``) near its corners (``x = +-sx/3``, ``y = +-sy/3``).
+
+    The front face (``z = 0``) carries the laser window and the cameras: no targets.
+
+    :returns: ``(positions (20, 3) m, normals (20, 3) unit)``, scanner frame.
     """
     sx, sy, sz = (float(v) for v in SCANNER_BODY_SIZE)
     pts = []
     nrm = []
     for sgn in (1.0, -1.0):
-        for x in (-sx / 3.0, 0.0, sx / 3.0):
-            pts.append([x, sgn * sy / 2.0, -sz / 2.0])
-            nrm.append([0.0, sgn, 0.0])
+        for x in (-0.4 * sx, 0.4 * sx):
+            for z in (-0.2 * sz, -0.8 * sz):
+                pts.append([x, sgn * sy / 2.0, z])
+                nrm.append([0.0, sgn, 0.0])
     for sgn in (1.0, -1.0):
         for y in (-sy / 4.0, sy / 4.0):
-            pts.append([sgn * sx / 2.0, y, -sz / 2.0])
-            nrm.append([sgn, 0.0, 0.0])
+            for z in (-0.25 * sz, -0.75 * sz):
+                pts.append([sgn * sx / 2.0, y, z])
+                nrm.append([sgn, 0.0, 0.0])
     for x in (-sx / 3.0, sx / 3.0):
-        pts.append([x, 0.0, -sz])
-        nrm.append([0.0, 0.0, -1.0])
+        for y in (-sy / 3.0, sy / 3.0):
+            pts.append([x, y, -sz])
+            nrm.append([0.0, 0.0, -1.0])
     return np.array(pts, dtype=float), np.array(nrm, dtype=float)
 
 
