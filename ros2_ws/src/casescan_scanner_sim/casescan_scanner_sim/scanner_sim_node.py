@@ -155,6 +155,18 @@ class ScannerSimNode(Node):
         fl('point_rate', 60000.0, 1.0, MAX_POINT_RATE, 'scanner measurements per second')
         it('points_qos_depth', 50, 1, 10000, 'keep-last depth of the points topic (reliable)')
         other('noise', True, 'add scanner and tracker noise')
+        other('positioner.mode', 'follow', "plans without positioner_yaw: 'follow' (the "
+              'turntable presents every scan move to the robot, turning during adjustments, '
+              "rises and approaches only) or 'fixed' (the casing stays at cell.positioner_yaw, "
+              'the paper set-up; unreachable poses are then reported and skipped)')
+        other('unreachable', 'skip', "unreachable plan poses: 'skip' (leave them and the scan "
+              'moves touching them out, retreat and approach around them, report them in the '
+              "result) or 'abort' (refuse to run the plan)")
+        it('tracker_stride', 3, 1, 1000, 'tracker line-of-sight test every N frames (volume '
+           'and facing every frame)')
+        it('batch_frames', 30, 1, 1000, 'frames computed per batch (IK, tracker, laser)')
+        fl('state_rate', 60.0, 0.0, 1000.0, 'scanner_pose and joint_states rate in simulated '
+           'time, Hz (0 = every frame); bounds the DDS load when time_scale is 0')
         fl('collision_margin', 0.005, 0.0, 0.5, 'collision clearance margin, m')
         it('collision_stride', 6, 1, 10000, 'collision check every N frames (and at '
            'every segment end)')
@@ -207,6 +219,12 @@ class ScannerSimNode(Node):
             if p.name == 'trigger_source' and v not in ('io', 'plan'):
                 return SetParametersResult(successful=False,
                                            reason="trigger_source must be 'io' or 'plan'")
+            if p.name == 'positioner.mode' and v not in ex.POSITIONER_MODES:
+                return SetParametersResult(successful=False,
+                                           reason="positioner.mode must be 'follow' or 'fixed'")
+            if p.name == 'unreachable' and v not in ex.UNREACHABLE_MODES:
+                return SetParametersResult(successful=False,
+                                           reason="unreachable must be 'skip' or 'abort'")
             if isinstance(v, float) and not math.isfinite(v):
                 return SetParametersResult(successful=False,
                                            reason=f'{p.name} must be finite, got {v}')
@@ -305,6 +323,13 @@ class ScannerSimNode(Node):
     def _on_path(self, msg: PoseArray) -> None:
         path = cv.path_from_pose_array(msg, 0.04, 0.5)
         with self._lock:
+            latest = self._latest_plan
+            if (latest is not None and not isinstance(latest, mo.PosePath)
+                    or self._latest_plan_source.startswith('scan_plan')) \
+                    and latest is not None and len(latest.kinds) == len(msg.poses):
+                # the planner publishes scan_plan and scan_path together: the plan (with
+                # segment kinds and trigger flags) wins over the bare path of the same poses
+                return
             self._latest_plan = path
             self._latest_plan_source = f'scan_path ({len(msg.poses)} poses, all scan moves)'
         self.get_logger().info(f'received {self._latest_plan_source}')
@@ -469,6 +494,10 @@ class ScannerSimNode(Node):
             noise=bool(self._p('noise')), collision_margin=float(self._p('collision_margin')),
             collision_stride=int(self._p('collision_stride')),
             heartbeat_rate=float(self._p('heartbeat_rate')),
+            unreachable=str(self._p('unreachable')),
+            positioner_mode=str(self._p('positioner.mode')),
+            tracker_stride=int(self._p('tracker_stride')),
+            batch_frames=int(self._p('batch_frames')),
             seed=None if seed < 0 else seed,
             motion=mo.MotionOptions(accel=float(self._p('accel')),
                                     transit_speed=float(self._p('transit_speed'))))
@@ -480,6 +509,12 @@ class ScannerSimNode(Node):
                                      trigger_source=trigger, start_index=k)
         except SimError as exc:
             return self._abort(goal_handle, str(exc))
+        if runner.stats.skipped_scan_moves:
+            self.get_logger().warn(
+                f'{len(runner._unreachable)} plan poses unreachable '
+                f'(positioner {runner.stats.positioner}): skipping '
+                f'{len(runner.stats.skipped_scan_moves)} scan moves '
+                f'({runner.stats.skipped_scan_length:.2f} m)')
         self._executor_run = runner
         self.get_logger().info(f'executing {source} from pose {k} (time_scale {scale})')
         return self._loop(goal_handle, runner, n, scale, io_mode)
@@ -505,6 +540,9 @@ class ScannerSimNode(Node):
         wall0 = time.monotonic()
         clock0 = self._clock_s
         last_fb = -1e9
+        state_rate = float(self._p('state_rate'))
+        state_period = 1.0 / state_rate if state_rate > 0.0 else 0.0
+        next_state = 0.0
         last: Optional[ex.FrameResult] = None
         hold_reason = ''
         for fr in runner.frames():
@@ -521,10 +559,11 @@ class ScannerSimNode(Node):
                 if fr.points.shape[0]:
                     self._publish(self._pub_points, cv.cloud_msg(fr.points, fr.intensity,
                                                                  fr.line, frame_id, stamp))
-                if fr.measured_pose is not None:
-                    self._publish(self._pub_pose,
-                                  cv.pose_stamped_msg(fr.measured_pose, frame_id, stamp))
-                if not fr.paused or fr.index % 6 == 0:
+                if fr.sim_time >= next_state - 1e-9:
+                    next_state = fr.sim_time + state_period
+                    if fr.measured_pose is not None:
+                        self._publish(self._pub_pose,
+                                      cv.pose_stamped_msg(fr.measured_pose, frame_id, stamp))
                     self._publish(self._pub_joints, cv.joint_state_msg(fr.joints, JOINT_NAMES,
                                                                        stamp))
             self._set_outputs(program_running=fr.program_running, scan_active=fr.scan_active,

@@ -137,17 +137,68 @@ def test_start_index_resumes_from_previous_pose():
 
 
 def test_positioner_turn_inserted_with_trigger_low():
+    # a yaw change in front of a scan move (pose 4) gets a positioner segment of its own
     n = len(_square_plan().kinds)
-    yaw = [0.0] * 5 + [0.5] * (n - 5)
+    assert _square_plan().kinds[4] == mo.KIND_SCAN
+    yaw = [0.0] * 4 + [0.5] * (n - 4)
     prog = mo.MotionProgram(_square_plan(yaw=yaw))
     turns = [s for s in prog.segments if s.kind == mo.KIND_POSITIONER]
     assert len(turns) == 1 and not turns[0].trigger
-    assert turns[0].pose_index == 5
+    assert turns[0].pose_index == 4
     assert turns[0].duration == pytest.approx(mo.trapezoid_duration(
         0.5, mo.DEFAULT_POSITIONER_SPEED, mo.DEFAULT_POSITIONER_ACCEL))
     smp = prog.sample(0.5 * (turns[0].t_start + turns[0].t_end))
     assert 0.0 < smp.yaw < 0.5
     assert smp.pose[:3, 3] == pytest.approx(turns[0].p0)
+    # the scan move itself does not turn the table
+    scan = prog.segments[turns[0].index + 1]
+    assert scan.kind == mo.KIND_SCAN and scan.yaw0 == scan.yaw1 == 0.5
+
+
+def test_positioner_turns_during_adjustment_not_during_scan():
+    # a yaw change in front of a posture adjustment (pose 5) turns the table during it
+    base = _square_plan()
+    n = len(base.kinds)
+    assert base.kinds[5] == mo.KIND_ADJUST
+    small = math.radians(6.0)
+    prog = mo.MotionProgram(_square_plan(yaw=[0.0] * 5 + [small] * (n - 5)))
+    assert not [s for s in prog.segments if s.kind == mo.KIND_POSITIONER]
+    adj = [s for s in prog.segments if s.pose_index == 5][0]
+    assert adj.kind == mo.KIND_ADJUST and (adj.yaw0, adj.yaw1) == (0.0, small)
+    # a 6 deg index fits into the 0.5 s adjustment: the program keeps the paper's timing
+    assert adj.duration == pytest.approx(base.adjust_time)
+    assert prog.duration == pytest.approx(mo.MotionProgram(base).duration)
+    mid = prog.sample(0.5 * (adj.t_start + adj.t_end))
+    assert 0.0 < mid.yaw < small
+    assert prog.sample(adj.t_end).yaw == pytest.approx(small)
+    for seg in prog.segments:
+        if seg.kind == mo.KIND_SCAN:
+            assert seg.yaw0 == seg.yaw1
+    # a large turn stretches the adjustment to the positioner's own profile
+    big = mo.MotionProgram(_square_plan(yaw=[0.0] * 5 + [1.0] * (n - 5)))
+    adj = [s for s in big.segments if s.pose_index == 5][0]
+    assert adj.duration == pytest.approx(mo.trapezoid_duration(
+        1.0, mo.DEFAULT_POSITIONER_SPEED, mo.DEFAULT_POSITIONER_ACCEL))
+
+
+def test_sample_many_matches_sample_and_arc_moves():
+    plan = _square_plan()
+    plan.arc = np.zeros(len(plan.kinds))
+    plan.arc[-1] = math.pi / 2
+    prog = mo.MotionProgram(plan)
+    t = np.linspace(0.0, prog.duration, 257)
+    batch = prog.sample_many(t)
+    for k in range(0, 257, 16):
+        one = prog.sample(t[k])
+        assert one.segment == batch.segment[k] and one.pose_index == batch.pose_index[k]
+        np.testing.assert_allclose(one.pose, batch.pose[k], atol=1e-12)
+    last = prog.segments[-1]
+    assert last.arc == math.pi / 2
+    # the arc move turns about the workpiece z axis and ends at the planned pose
+    end = prog.sample(prog.duration).pose
+    np.testing.assert_allclose(end[:3, 3], plan.positions[-1], atol=1e-9)
+    mid = prog.sample(0.5 * (last.t_start + last.t_end)).pose
+    assert abs(mid[2, 3] - 0.05) < 0.05 and last.length > 0.0
 
 
 @pytest.mark.parametrize('change, match', [

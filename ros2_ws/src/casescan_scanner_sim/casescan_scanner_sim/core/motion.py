@@ -67,7 +67,7 @@ DEFAULT_ROTATION_SPEED = 0.5
 DEFAULT_ROTATION_ACCEL = 1.0
 #: Default positioner yaw speed, rad/s, and acceleration, rad/s^2.
 DEFAULT_POSITIONER_SPEED = math.radians(30.0)
-DEFAULT_POSITIONER_ACCEL = math.radians(60.0)
+DEFAULT_POSITIONER_ACCEL = math.radians(120.0)
 
 
 def trapezoid_duration(length: float, speed: float, accel: float) -> float:
@@ -385,11 +385,62 @@ def _plan_arrays(plan: Any) -> tuple:
         if yaw.shape != (n,) or not np.all(np.isfinite(yaw)):
             raise MotionError(f'plan positioner_yaw must be empty or finite with shape ({n},), '
                               f'got {yaw.shape}')
+    arc_field = getattr(plan, 'arc', None)
+    if arc_field is None or len(arc_field) == 0:
+        arc = np.zeros(n)
+    else:
+        arc = np.asarray(arc_field, dtype=float)
+        if arc.shape != (n,) or not np.all(np.isfinite(arc)):
+            raise MotionError(f'plan arc must be empty or finite with shape ({n},), '
+                              f'got {arc.shape}')
     if not (math.isfinite(speed) and speed > 0.0):
         raise MotionError(f'plan speed must be a finite number > 0 m/s, got {speed}')
     if not (math.isfinite(adjust) and adjust >= 0.0):
         raise MotionError(f'plan adjust_time must be finite and >= 0 s, got {adjust}')
-    return pos, quat, kinds, trig, yaw, speed, adjust
+    return pos, quat, kinds, trig, yaw, speed, adjust, arc
+
+
+#: Kinds of motion during which the turntable may turn (never during a scan move).
+YAW_MERGE_KINDS = (KIND_ADJUST, KIND_RISE, KIND_APPROACH)
+
+
+@dataclass
+class MotionBatch:
+    """States of the robot program at many instants (the arrays of :class:`MotionSample`).
+
+    :param t: ``(K,)`` program times, s.
+    :param segment: ``(K,)`` segment indices.
+    :param pose_index: ``(K,)`` plan poses being moved to.
+    :param kind: ``(K,)`` segment kinds.
+    :param trigger: ``(K,)`` plan trigger flags.
+    :param pose: ``(K, 4, 4)`` scanner poses, workpiece frame.
+    :param yaw: ``(K,)`` positioner yaw, rad.
+    :param path_done: ``(K,)`` path length covered, m.
+    :param progress: ``(K,)`` progress 0..1.
+    :param finished: ``(K,)`` bool, at or past the end.
+    """
+
+    t: np.ndarray
+    segment: np.ndarray
+    pose_index: np.ndarray
+    kind: np.ndarray
+    trigger: np.ndarray
+    pose: np.ndarray
+    yaw: np.ndarray
+    path_done: np.ndarray
+    progress: np.ndarray
+    finished: np.ndarray
+
+    def __len__(self) -> int:
+        """Number of instants."""
+        return int(self.t.shape[0])
+
+    def sample(self, k: int) -> 'MotionSample':
+        """The ``k``-th instant as a :class:`MotionSample`."""
+        return MotionSample(float(self.t[k]), int(self.segment[k]), int(self.pose_index[k]),
+                            int(self.kind[k]), bool(self.trigger[k]), self.pose[k],
+                            float(self.yaw[k]), float(self.path_done[k]),
+                            float(self.progress[k]), bool(self.finished[k]))
 
 
 @dataclass
@@ -416,7 +467,7 @@ class MotionProgram:
     def __post_init__(self) -> None:
         """Build the segment list."""
         self.options.validate()
-        pos, quat, kinds, trig, yaw, speed, adjust = _plan_arrays(self.plan)
+        pos, quat, kinds, trig, yaw, speed, adjust, arc = _plan_arrays(self.plan)
         n = pos.shape[0]
         if not (isinstance(self.start_index, (int, np.integer)) and 0 <= self.start_index < n):
             raise MotionError(f'start index {self.start_index} out of range: the plan has {n} '
@@ -434,22 +485,29 @@ class MotionProgram:
         segs: List[Segment] = []
         t = 0.0
         path = 0.0
+        self.arc = arc
         for i in range(k, n):
-            if abs(yaw[i] - yaw_prev) > 1e-12:
+            first_free = (i == k and self.start_pose is None and k == 0)
+            turn = abs(yaw[i] - yaw_prev) > 1e-12
+            merge = turn and int(kinds[i]) in YAW_MERGE_KINDS and not first_free
+            if turn and not merge:
                 seg = self._positioner_segment(len(segs), i, t, p_prev, q_prev, yaw_prev,
                                                float(yaw[i]), path)
                 segs.append(seg)
                 t = seg.t_end
                 yaw_prev = float(yaw[i])
-            first_free = (i == k and self.start_pose is None and k == 0)
             seg = self._move_segment(len(segs), i, int(kinds[i]), bool(trig[i]), t, p_prev,
-                                     q_prev, pos[i], quat[i], yaw_prev, path, first_free)
+                                     q_prev, pos[i], quat[i], yaw_prev, path, first_free,
+                                     float(yaw[i]) if merge else yaw_prev,
+                                     0.0 if first_free else float(arc[i]))
             segs.append(seg)
             t = seg.t_end
+            yaw_prev = seg.yaw1
             path += seg.length
             p_prev, q_prev = pos[i], quat[i]
         self.segments = segs
         self._t_starts = np.array([s.t_start for s in segs])
+        self._t_ends = np.array([s.t_end for s in segs])
         self._total_path = path
 
     def _positioner_segment(self, index: int, pose_index: int, t: float, p: np.ndarray,
@@ -464,22 +522,36 @@ class MotionProgram:
 
     def _move_segment(self, index: int, pose_index: int, kind: int, trigger: bool, t: float,
                       p0: np.ndarray, q0: np.ndarray, p1: np.ndarray, q1: np.ndarray,
-                      yaw: float, path: float, free: bool) -> Segment:
+                      yaw: float, path: float, free: bool, yaw1: Optional[float] = None,
+                      arc: float = 0.0) -> Segment:
         """Segment of the robot moving from pose (p0, q0) into pose (p1, q1).
 
         :param free: the robot is already at the pose (first segment of a run from pose 0):
             zero duration.
+        :param yaw1: turntable yaw at the end (None: ``yaw``, no turn); the turn follows
+            its own trapezoidal profile and stretches the segment when it needs longer.
+        :param arc: turn about the workpiece z axis during the move, rad.
         """
         o = self.options
-        length = float(np.linalg.norm(p1 - p0))
-        angle = float(tf.quat_angle_between(q0, q1))
+        y1 = yaw if yaw1 is None else float(yaw1)
         if free:
             return Segment(index, pose_index, kind, trigger, t, t, p1.copy(), p1.copy(),
                            q1.copy(), q1.copy(), yaw, yaw, 0.0, 0.0, path)
+        turn = abs(y1 - yaw)
+        yaw_time = trapezoid_duration(turn, o.positioner_speed, o.positioner_accel) \
+            if turn > 1e-12 else 0.0
+        yaw_fields = dict(yaw_time=yaw_time, yaw_speed=o.positioner_speed,
+                          yaw_accel=o.positioner_accel, arc=float(arc))
+        if arc != 0.0:
+            length, angle = _arc_extent(p0, q0, p1, q1, arc)
+        else:
+            length = float(np.linalg.norm(p1 - p0))
+            angle = float(tf.quat_angle_between(q0, q1))
         if kind == KIND_ADJUST:
-            return Segment(index, pose_index, kind, trigger, t, t + self.adjust_time,
-                           p0.copy(), p1.copy(), q0.copy(), q1.copy(), yaw, yaw, length,
-                           angle, path, 'smooth')
+            return Segment(index, pose_index, kind, trigger, t,
+                           t + max(self.adjust_time, yaw_time), p0.copy(), p1.copy(),
+                           q0.copy(), q1.copy(), yaw, y1, length, angle, path, 'smooth',
+                           **yaw_fields)
         speed = self.speed if kind == KIND_SCAN else o.transit_speed
         t_lin = trapezoid_duration(length, speed, o.accel)
         t_rot = trapezoid_duration(angle, o.rotation_speed, o.rotation_accel)
@@ -487,10 +559,10 @@ class MotionProgram:
             prof = (length, speed, o.accel)
         else:
             prof = (angle, o.rotation_speed, o.rotation_accel)
-        dur = max(t_lin, t_rot)
+        dur = max(t_lin, t_rot, yaw_time)
         return Segment(index, pose_index, kind, trigger, t, t + dur, p0.copy(), p1.copy(),
-                       q0.copy(), q1.copy(), yaw, yaw, length, angle, path, 'trapezoid',
-                       *prof)
+                       q0.copy(), q1.copy(), yaw, y1, length, angle, path, 'trapezoid',
+                       *prof, **yaw_fields)
 
     @property
     def duration(self) -> float:
@@ -508,11 +580,12 @@ class MotionProgram:
         At a boundary the later segment is returned; zero-duration segments are passed over
         (they are complete as soon as their start time is reached).
         """
-        idx = int(np.searchsorted(self._t_starts, t, side='right')) - 1
-        idx = min(max(idx, 0), len(self.segments) - 1)
-        while idx < len(self.segments) - 1 and self.segments[idx].t_end <= t:
-            idx += 1
-        return idx
+        return int(self.segments_at(np.array([float(t)]))[0])
+
+    def segments_at(self, t: np.ndarray) -> np.ndarray:
+        """Vectorised :meth:`segment_at`: ``(K,)`` segment indices at times ``t`` ``(K,)``."""
+        idx = np.searchsorted(self._t_ends, np.asarray(t, dtype=float), side='right')
+        return np.minimum(idx, len(self.segments) - 1)
 
     def sample(self, t: float) -> MotionSample:
         """State of the program at time ``t``.
@@ -520,20 +593,52 @@ class MotionProgram:
         :param t: program time, s (clamped to ``[0, duration]``).
         :returns: the sample (pose in the workpiece frame).
         """
-        t = min(max(float(t), 0.0), self.duration)
-        seg = self.segments[self.segment_at(t)]
-        s = seg.fraction(t)
-        p = seg.p0 + s * (seg.p1 - seg.p0)
-        q = slerp(seg.q0, seg.q1, s)
-        yaw = seg.yaw0 + s * (seg.yaw1 - seg.yaw0)
-        path_done = seg.path_start + s * seg.length
+        return self.sample_many(np.array([float(t)])).sample(0)
+
+    def sample_many(self, times: np.ndarray) -> MotionBatch:
+        """States of the program at many times, vectorised per segment.
+
+        :param times: ``(K,)`` program times, s (clamped to ``[0, duration]``).
+        :returns: the :class:`MotionBatch` (poses in the workpiece frame).
+        """
+        t = np.clip(np.asarray(times, dtype=float).reshape(-1), 0.0, self.duration)
+        k = t.shape[0]
+        seg_idx = self.segments_at(t)
+        pos = np.empty((k, 3))
+        quat = np.empty((k, 4))
+        yaw = np.empty(k)
+        path_done = np.empty(k)
+        arcs = np.zeros(k)
+        for g in np.unique(seg_idx):
+            m = seg_idx == g
+            seg = self.segments[int(g)]
+            s = seg.fractions(t[m])
+            if seg.arc != 0.0:
+                p1, q1 = _unturned(seg.p1, seg.q1, seg.arc)
+                arcs[m] = s * seg.arc
+            else:
+                p1, q1 = seg.p1, seg.q1
+            pos[m] = seg.p0 + s[:, None] * (p1 - seg.p0)
+            quat[m] = slerp_many(seg.q0, q1, s)
+            yaw[m] = seg.yaws(t[m], s)
+            path_done[m] = seg.path_start + s * seg.length
+        pose = tf.pose_matrix(pos, quat)
+        if np.any(arcs != 0.0):
+            c, sn = np.cos(arcs), np.sin(arcs)
+            Rz = np.zeros((k, 3, 3))
+            Rz[:, 0, 0], Rz[:, 0, 1], Rz[:, 1, 0], Rz[:, 1, 1] = c, -sn, sn, c
+            Rz[:, 2, 2] = 1.0
+            pose[:, :3, :3] = Rz @ pose[:, :3, :3]
+            pose[:, :3, 3] = np.einsum('kij,kj->ki', Rz, pose[:, :3, 3])
         if self._total_path > 0.0:
             progress = path_done / self._total_path
         else:
-            progress = t / self.duration if self.duration > 0.0 else 1.0
-        return MotionSample(t, seg.index, seg.pose_index, seg.kind, seg.trigger,
-                            tf.pose_matrix(p, q), float(yaw), float(path_done),
-                            float(min(max(progress, 0.0), 1.0)), t >= self.duration)
+            progress = t / self.duration if self.duration > 0.0 else np.ones(k)
+        kinds = np.array([s.kind for s in self.segments])
+        trig = np.array([s.trigger for s in self.segments], dtype=bool)
+        pidx = np.array([s.pose_index for s in self.segments])
+        return MotionBatch(t, seg_idx, pidx[seg_idx], kinds[seg_idx], trig[seg_idx], pose, yaw,
+                           path_done, np.clip(progress, 0.0, 1.0), t >= self.duration)
 
     def times(self, frame_rate: float) -> np.ndarray:
         """Sample times at ``frame_rate`` (Hz) from 0 to the end, the end included.
@@ -553,6 +658,27 @@ class MotionProgram:
             name = KIND_NAMES[seg.kind]
             out[name] = out.get(name, 0.0) + seg.duration
         return out
+
+
+def _unturned(p1: np.ndarray, q1: np.ndarray, arc: float) -> tuple:
+    """End pose of an arc move expressed in the frame turned back by ``arc`` about z."""
+    R = tf.rot_z(-arc)
+    q = tf.quat_from_matrix(R @ tf.matrix_from_quat(q1))
+    return R @ np.asarray(p1, dtype=float), q
+
+
+def _arc_extent(p0: np.ndarray, q0: np.ndarray, p1: np.ndarray, q1: np.ndarray,
+                arc: float) -> tuple:
+    """Path length (m) and rotation angle (rad) of an arc move (sampled, 64 steps)."""
+    p1u, q1u = _unturned(p1, q1, arc)
+    s = np.linspace(0.0, 1.0, 65)
+    c, sn = np.cos(s * arc), np.sin(s * arc)
+    lin = p0[None, :] + s[:, None] * (p1u - p0)[None, :]
+    pts = np.column_stack([c * lin[:, 0] - sn * lin[:, 1], sn * lin[:, 0] + c * lin[:, 1],
+                           lin[:, 2]])
+    length = float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
+    angle = abs(arc) + float(tf.quat_angle_between(q0, q1u))
+    return length, angle
 
 
 @dataclass
@@ -641,6 +767,8 @@ class PosePath:
     :param positioner_yaw: ``(N,)`` rad or None (the positioner does not move).
     :param speed: scan speed, m/s.
     :param adjust_time: duration of a posture adjustment, s.
+    :param arc: ``(N,)`` rad or None: turn about the workpiece z axis of the motion into each
+        pose (transits around the casing).
     """
 
     positions: np.ndarray
@@ -651,6 +779,7 @@ class PosePath:
     positioner_yaw: Optional[np.ndarray] = None
     speed: float = 0.04
     adjust_time: float = 0.5
+    arc: Optional[np.ndarray] = None
 
     @classmethod
     def scan_moves(cls, positions: np.ndarray, quaternions: np.ndarray, speed: float = 0.04,

@@ -238,20 +238,49 @@ class TrackerModel:
         :returns: the :class:`TrackerVisibility`.
         """
         T = np.asarray(T_world_scanner, dtype=float)
-        R = T[:3, :3]
-        pts = self.target_positions @ R.T + T[:3, 3]
-        nrm = self.target_normals @ R.T
-        inside = self.in_volume(pts)
-        to_cam = self.cameras_world[None, :, :] - pts[:, None, :]            # (T, 2, 3)
-        dist = np.linalg.norm(to_cam, axis=2)
-        cos = np.einsum('tcj,tj->tc', to_cam, nrm) / np.maximum(dist, 1e-12)
-        facing = np.all(cos >= self._cos_facing, axis=1)
-        test = inside & facing
-        los = np.zeros(len(pts), dtype=bool)
+        pts, nrm, inside, facing = self.geometry_many(T[None])
+        los, blockers = self.line_of_sight(pts[0], nrm[0], inside[0] & facing[0], world)
+        visible = inside[0] & facing[0] & los
+        return TrackerVisibility(visible, inside[0], facing[0], los, blockers, pts[0],
+                                 int(np.count_nonzero(visible)) >= int(self.min_targets))
+
+    def geometry_many(self, T_world_scanner: np.ndarray) -> Tuple[np.ndarray, ...]:
+        """Target positions, normals, working-volume and facing tests for many poses.
+
+        Everything of the visibility test except the lines of sight, vectorised over ``K``
+        scanner poses (no world needed).
+
+        :param T_world_scanner: ``(K, 4, 4)`` scanner poses in the world frame.
+        :returns: ``(points (K, T, 3), normals (K, T, 3), in_volume (K, T),
+            facing (K, T))``, world frame.
+        """
+        T = np.asarray(T_world_scanner, dtype=float).reshape(-1, 4, 4)
+        R = T[:, :3, :3]
+        pts = np.einsum('kij,tj->kti', R, self.target_positions) + T[:, None, :3, 3]
+        nrm = np.einsum('kij,tj->kti', R, self.target_normals)
+        k, n = pts.shape[:2]
+        inside = self.in_volume(pts.reshape(-1, 3)).reshape(k, n)
+        to_cam = self.cameras_world[None, None, :, :] - pts[:, :, None, :]    # (K, T, 2, 3)
+        dist = np.linalg.norm(to_cam, axis=3)
+        cos = np.einsum('ktcj,ktj->ktc', to_cam, nrm) / np.maximum(dist, 1e-12)
+        facing = np.all(cos >= self._cos_facing, axis=2)
+        return pts, nrm, inside, facing
+
+    def line_of_sight(self, points: np.ndarray, normals: np.ndarray, test: np.ndarray,
+                      world: Any) -> Tuple[np.ndarray, Tuple[str, ...]]:
+        """Lines of sight from targets to both cameras, in the world's current state.
+
+        :param points: ``(T, 3)`` target positions, world frame, m.
+        :param normals: ``(T, 3)`` target normals, world frame.
+        :param test: ``(T,)`` bool, targets to test (the others get False).
+        :param world: object with ``ray_test`` (see :meth:`visibility`).
+        :returns: ``(los (T,) bool, blockers)``: both lines free, names of blocking bodies.
+        """
+        los = np.zeros(len(points), dtype=bool)
         blockers: set = set()
         idx = np.nonzero(test)[0]
         if idx.size:
-            starts = np.repeat(pts[idx] + self.target_offset * nrm[idx], 2, axis=0)
+            starts = np.repeat(points[idx] + self.target_offset * normals[idx], 2, axis=0)
             ends = self.cameras_world[np.tile([0, 1], idx.size)]
             hit, names = world.ray_test(starts, ends)
             hit = np.asarray(hit, dtype=bool)
@@ -263,9 +292,7 @@ class TrackerModel:
                     blocked[k] = True
                     blockers.add(name)
             los[idx] = ~blocked.reshape(-1, 2).any(axis=1)
-        visible = test & los
-        return TrackerVisibility(visible, inside, facing, los, tuple(sorted(blockers)), pts,
-                                 int(np.count_nonzero(visible)) >= int(self.min_targets))
+        return los, tuple(sorted(blockers))
 
     def _is_tracker(self, name: str) -> bool:
         """Whether a hit body name belongs to the tracker."""
@@ -290,4 +317,26 @@ class TrackerModel:
         if angle > 0.0:
             dq = tf.quat_from_axis_angle(rotvec / angle, angle)
             out[:3, :3] = tf.matrix_from_quat(dq) @ out[:3, :3]
+        return out
+
+    def measure_many(self, T_true: np.ndarray, rng: np.random.Generator,
+                     noise: bool = True) -> np.ndarray:
+        """Vectorised :meth:`measure` of ``K`` poses (the same noise model).
+
+        :param T_true: ``(K, 4, 4)`` true scanner poses (any one frame).
+        :param rng: random generator (consumed as ``normal((K, 3))`` twice).
+        :param noise: when False the true poses are returned (copied).
+        :returns: ``(K, 4, 4)`` measured poses.
+        """
+        out = np.array(T_true, dtype=float, copy=True).reshape(-1, 4, 4)
+        if not noise or out.shape[0] == 0:
+            return out
+        k = out.shape[0]
+        out[:, :3, 3] += rng.normal(0.0, self.sigma_position, (k, 3))
+        rotvec = rng.normal(0.0, self.sigma_orientation, (k, 3))
+        angle = np.linalg.norm(rotvec, axis=1)
+        turn = angle > 0.0
+        if np.any(turn):
+            dq = tf.quat_from_axis_angle(rotvec[turn] / angle[turn, None], angle[turn])
+            out[turn, :3, :3] = tf.matrix_from_quat(dq) @ out[turn, :3, :3]
         return out

@@ -1,0 +1,164 @@
+"""Shutdown: SIGINT and SIGTERM to every node, idle and busy, end it cleanly.
+
+Clean means exit code 0 and no ``Traceback`` in the output; the recorder's bag is closed
+(``metadata.yaml`` written) and reads back with every message it wrote. The autouse fixture
+of :mod:`reliability_helpers` fails any test that leaves a node process of this run behind.
+"""
+from __future__ import annotations
+
+import json
+import signal
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import reliability_helpers as rh  # noqa: E402
+from reliability_helpers import no_stray_processes  # noqa: E402,F401
+
+TABLE = rh.CaseTable('shutdown')
+_print_table = rh.table_fixture(TABLE)
+
+SIGNALS = [signal.SIGINT, signal.SIGTERM]
+
+
+def _clean(proc: rh.NodeProcess, code: int) -> str:
+    """Describe the exit for the table; '' when clean."""
+    problems = []
+    if code != 0:
+        problems.append(f'exit code {code}')
+    if 'Traceback' in proc.output():
+        problems.append('Traceback in the output')
+    return ', '.join(problems)
+
+
+@pytest.mark.parametrize('sig', SIGNALS, ids=lambda s: s.name)
+def test_idle_nodes_stop_cleanly(ros_node: rh.RosTestNode, tmp_path: Path,
+                                 sig: signal.Signals) -> None:
+    """Every node, idle, stops on the signal with exit code 0 and no traceback."""
+    ns = f'/rel_down_idle_{sig.name.lower()}'
+    nodes = rh.NodeSet()
+    with nodes:
+        nodes.start('planner', 'planner', namespace=ns)
+        nodes.start('io', 'io', namespace=ns)
+        nodes.start('sim', 'sim', namespace=ns, params={'casing.with_features': False})
+        nodes.start('recorder', 'recorder', namespace=ns,
+                    params={'bag_path': str(tmp_path / 'bag')})
+        rh.wait_nodes(ros_node, [rh.node_fqn(k, ns) for k in rh.NODES],
+                      list(nodes.procs.values()), 60.0)
+        codes = nodes.stop_all(sig, 20.0)
+    failures = {}
+    for key, proc in nodes.procs.items():
+        problem = _clean(proc, codes[key])
+        TABLE.add(f'{sig.name} to idle {key}', problem or 'exit 0, no traceback')
+        if problem:
+            failures[key] = problem + '\n' + proc.output()[-2000:]
+    assert (tmp_path / 'bag' / 'metadata.yaml').exists()
+    assert not failures, failures
+
+
+@pytest.mark.parametrize('sig', SIGNALS, ids=lambda s: s.name)
+def test_sim_mid_goal_stops_cleanly(ros_node: rh.RosTestNode, sig: signal.Signals) -> None:
+    """The simulator, running a goal in real time, stops cleanly on the signal."""
+    from casescan_msgs.action import ExecuteScan
+    from rclpy.action import ActionClient
+
+    ns = f'/rel_down_sim_{sig.name.lower()}'
+    nodes = rh.NodeSet()
+    with nodes:
+        sim = nodes.start('sim', 'sim', namespace=ns,
+                          params={'trigger_source': 'plan', 'time_scale': 1.0,
+                                  'casing.with_features': False})
+        rh.wait_nodes(ros_node, [rh.node_fqn('sim', ns)], [sim], 30.0)
+        client = ActionClient(ros_node.node, ExecuteScan, f'{ns}/execute_scan')
+        rh.wait_for(ros_node, client.server_is_ready, 15.0, 'execute_scan server')
+        feedback: list = []
+        handle = ros_node.wait_future(client.send_goal_async(
+            ExecuteScan.Goal(plan=rh.make_plan(segments=3)),
+            feedback_callback=feedback.append), 10.0)
+        assert handle.accepted
+        rh.wait_for(ros_node, lambda: len(feedback) >= 3, 20.0, 'goal feedback')
+        code = sim.stop(sig, 20.0)
+    problem = _clean(sim, code)
+    TABLE.add(f'{sig.name} to sim mid-goal', problem or 'exit 0, no traceback')
+    assert not problem, sim.output()[-3000:]
+
+
+def _cloud(n: int) -> object:
+    from sensor_msgs.msg import PointCloud2, PointField
+
+    msg = PointCloud2(height=1, width=n, point_step=12, row_step=12 * n, is_dense=True)
+    msg.fields = [PointField(name=c, offset=4 * i, datatype=7, count=1)
+                  for i, c in enumerate('xyz')]
+    msg.data = np.random.default_rng(0).random(3 * n, dtype=np.float32).tobytes()
+    return msg
+
+
+@pytest.mark.parametrize('sig', SIGNALS, ids=lambda s: s.name)
+def test_recorder_mid_write_stops_cleanly(ros_node: rh.RosTestNode, tmp_path: Path,
+                                          sig: signal.Signals) -> None:
+    """The recorder, writing a stream of clouds, closes the bag and exits 0 on the signal."""
+    from sensor_msgs.msg import PointCloud2
+    from std_msgs.msg import String
+
+    ns = f'/rel_down_rec_{sig.name.lower()}'
+    bag = tmp_path / 'bag'
+    nodes = rh.NodeSet()
+    with nodes:
+        rec = nodes.start('recorder', 'recorder', namespace=ns,
+                          params={'bag_path': str(bag), 'status_period': 0.1})
+        rh.wait_nodes(ros_node, [rh.node_fqn('recorder', ns)], [rec], 30.0)
+        status: list = []
+        ros_node.node.create_subscription(String, f'{ns}/recorder/status',
+                                          lambda m: status.append(json.loads(m.data)), 10)
+        pub = ros_node.node.create_publisher(PointCloud2, f'{ns}/points', 100)
+        rh.wait_for(ros_node, lambda: pub.get_subscription_count() > 0, 15.0,
+                    'recorder subscribes')
+        cloud = _cloud(20000)
+        topic = f'{ns}/points'
+        sent = 0
+        while not (status and status[-1]['written'].get(topic, 0) >= 20):
+            assert sent < 5000, 'the recorder does not write'
+            pub.publish(cloud)
+            sent += 1
+            ros_node.spin_once(0.005)
+        for _ in range(10):  # still publishing when the signal arrives
+            pub.publish(cloud)
+            sent += 1
+        code = rec.stop(sig, 30.0)
+    problem = _clean(rec, code)
+    closed = (bag / 'metadata.yaml').exists()
+    contents = rh.read_bag(bag, skip_types=['sensor_msgs/msg/PointCloud2']) if closed else None
+    in_bag = len(contents.of('points')) if contents else 0
+    summary = json.loads((bag / 'recorder_summary.json').read_text()) if closed else {}
+    written = summary.get('written', {}).get(topic, -1)
+    TABLE.add(f'{sig.name} to recorder mid-write',
+              (problem or 'exit 0, no traceback') + f'; bag closed={closed}, '
+              f'{in_bag} clouds in the bag = {written} written',
+              f'{sent - in_bag} of {sent} sent (in flight at the signal)')
+    assert not problem, rec.output()[-3000:]
+    assert closed and not contents.recovered
+    assert in_bag == written > 0
+
+
+def test_planner_mid_request_stops_cleanly(ros_node: rh.RosTestNode) -> None:
+    """The planner, answering a plan_scan request, stops cleanly on SIGTERM and SIGINT."""
+    from casescan_msgs.srv import PlanScan
+
+    for sig in SIGNALS:
+        ns = f'/rel_down_plan_{sig.name.lower()}'
+        nodes = rh.NodeSet()
+        with nodes:
+            planner = nodes.start('planner', 'planner', namespace=ns)
+            rh.wait_nodes(ros_node, [rh.node_fqn('planner', ns)], [planner], 30.0)
+            client = ros_node.node.create_client(PlanScan, f'{ns}/plan_scan')
+            rh.wait_for(ros_node, client.service_is_ready, 15.0, 'plan_scan')
+            client.call_async(PlanScan.Request(surfaces='both', method='paper'))
+            ros_node.spin_for(0.2)
+            code = planner.stop(sig, 20.0)
+        problem = _clean(planner, code)
+        TABLE.add(f'{sig.name} to planner mid-request', problem or 'exit 0, no traceback')
+        assert not problem, planner.output()[-3000:]

@@ -1,0 +1,172 @@
+"""System test of the trigger chain (issue 5): planner + io node + simulator in /casescan.
+
+The planner plans a small casing (one outer ring, fast scan moves) and latches the plan;
+the simulator runs it with ``trigger_source:=io`` against the io node (heartbeat required,
+both on the simulator's ``/clock``). The test arms the module, runs ``execute_scan``, opens
+the door mid-scan, resets, injects a heartbeat fault, resets again and lets the session
+complete. Checks are on message order and on stamps of one clock (the simulated time),
+never on wall-clock durations.
+"""
+import time
+from typing import Any, List, Tuple
+
+NS = '/casescan'
+SIM_PARAMS = {'trigger_source': 'io', 'time_scale': 4.0, 'point_rate': 6000.0, 'seed': 3,
+              'casing.height': 0.2, 'casing.with_features': False, 'use_sim_time': False}
+PLANNER_PARAMS = {'casing.height': 0.2, 'casing.with_features': False,
+                  'plan.surfaces': 'outer', 'motion.speed': 0.2,
+                  'plan.deflection_angles': [0.14]}
+IO_PARAMS = {'require_heartbeat': True, 'use_sim_time': True}
+
+
+def _stamp(msg: Any) -> float:
+    return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+
+
+def test_trigger_chain_faults_reset_and_completion(launch_node: Any, ros_node: Any) -> None:
+    from casescan_msgs.action import ExecuteScan
+    from casescan_msgs.msg import IoEvent, IoState, ScanProgress
+    from casescan_msgs.srv import InjectFault
+    from rclpy.action import ActionClient
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import PointCloud2
+    from std_msgs.msg import Bool
+    from std_srvs.srv import SetBool, Trigger
+
+    io = launch_node('casescan_io', 'io_node', namespace=NS, params=IO_PARAMS)
+    planner = launch_node('casescan_planner', 'planner_node', namespace=NS,
+                          params=PLANNER_PARAMS)
+    sim = launch_node('casescan_scanner_sim', 'scanner_sim_node', namespace=NS,
+                      params=SIM_PARAMS)
+    io.wait_for_node(NS + '/casescan_io', 30.0)
+    planner.wait_for_node(NS + '/casescan_planner', 30.0)
+    sim.wait_for_node(NS + '/casescan_scanner_sim', 30.0)
+
+    node = ros_node.node
+    latched = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    log: List[Tuple[str, bool]] = []          # ('scan'|'trigger', level) in arrival order
+    events: List[Any] = []
+    states: List[Any] = []
+    status: List[Any] = []
+    clouds: List[float] = []
+    feedback: List[Any] = []
+    node.create_subscription(Bool, NS + '/io/scanner/trigger',
+                             lambda m: log.append(('trigger', m.data)), latched)
+    node.create_subscription(Bool, NS + '/io/robot/scan_active',
+                             lambda m: log.append(('scan', m.data)), 10)
+    node.create_subscription(IoEvent, NS + '/io/events', events.append, latched)
+    node.create_subscription(IoState, NS + '/io/state', states.append, 50)
+    node.create_subscription(ScanProgress, NS + '/sim/status', status.append, 50)
+    node.create_subscription(PointCloud2, NS + '/points', lambda m: clouds.append(_stamp(m)),
+                             50)
+    arm = node.create_client(SetBool, NS + '/io/arm')
+    reset = node.create_client(Trigger, NS + '/io/reset')
+    safety = node.create_client(SetBool, NS + '/io/set_safety')
+    inject = node.create_client(InjectFault, NS + '/io/inject_fault')
+    client = ActionClient(node, ExecuteScan, NS + '/execute_scan')
+    assert ros_node.spin_until(client.server_is_ready, 20.0)
+    # the heartbeat of the simulator's idle loop lets the module arm
+    assert ros_node.spin_until(lambda: bool(states) and states[-1].robot_heartbeat_ok, 20.0)
+    res = ros_node.call(arm, SetBool.Request(data=True))
+    assert res.success, res.message
+    assert ros_node.spin_until(lambda: states[-1].state == IoState.STATE_ARMED, 10.0)
+    ros_node.spin_for(0.5)  # the latched plan reaches the simulator
+    log.clear()
+
+    handle = ros_node.wait_future(client.send_goal_async(
+        ExecuteScan.Goal(), feedback_callback=lambda fb: feedback.append(fb.feedback.progress)),
+        10.0)
+    assert handle.accepted
+    result_future = handle.get_result_async()
+
+    def rises(kind: str) -> int:
+        return sum(1 for k, v in log if k == kind and v)
+
+    # a few scan segments with the trigger, then open the door while acquiring
+    assert ros_node.spin_until(lambda: rises('trigger') >= 4 and log[-1] == ('trigger', True),
+                               60.0), open('/tmp/cs/chain_out.txt', 'w').write(sim.output() + '\n=====\n' + io.output())
+    res = ros_node.call(safety, SetBool.Request(data=False))
+    assert res.success, res.message
+    assert ros_node.spin_until(lambda: states[-1].state == IoState.STATE_FAULT, 10.0)
+    assert ros_node.spin_until(lambda: any(
+        s.state == ScanProgress.STATE_PROTECTIVE_STOP for s in status), 10.0)
+    fault = [e for e in events if e.to_state == IoState.STATE_FAULT][0]
+    assert fault.from_state == IoState.STATE_ACQUIRING and fault.fault == IoState.FAULT_SAFETY
+    assert 'safety' in fault.cause
+    # the trigger dropped within the switching latency (node clock = simulated time)
+    ros_node.spin_for(0.3)
+    low = [s for s in states if s.state == IoState.STATE_FAULT and not s.scanner_trigger]
+    assert low and _stamp(low[0]) - _stamp(fault) <= 0.005 + 0.1
+    assert log[-1] == ('trigger', False)
+    # the robot halts: protective stop, the feedback says why
+    stop = [s for s in status if s.state == ScanProgress.STATE_PROTECTIVE_STOP][0]
+    assert 'protective stop' in stop.message and 'safety' in stop.message.lower()
+    assert any('protective stop' in f.message for f in feedback)
+    # latched: reset refused while the door is open
+    res = ros_node.call(reset, Trigger.Request())
+    assert not res.success and res.message
+    ros_node.spin_for(1.0)
+    assert states[-1].state == IoState.STATE_FAULT
+    n_clouds_faulted = len(clouds)
+    # close the door, reset, arm: the session resumes
+    assert ros_node.call(safety, SetBool.Request(data=True)).success
+    assert ros_node.spin_until(lambda: states[-1].safety_ok, 10.0)
+    res = ros_node.call(reset, Trigger.Request())
+    assert res.success, res.message
+    assert ros_node.call(arm, SetBool.Request(data=True)).success
+    resumed = len(status)
+    assert ros_node.spin_until(lambda: any(s.state == ScanProgress.STATE_RUNNING
+                                           for s in status[resumed:]), 10.0)
+    resume_stamp = min(_stamp(s) for s in status[resumed:]
+                       if s.state == ScanProgress.STATE_RUNNING)
+    # no points while faulted (simulated-time stamps between the stop and the resumption)
+    assert not [c for c in clouds if _stamp(stop) < c < resume_stamp - 0.05]
+    assert len(clouds) >= n_clouds_faulted
+
+    # a heartbeat fault (injected) also faults and stops the robot
+    before = rises('trigger')
+    assert ros_node.spin_until(lambda: rises('trigger') >= before + 2, 60.0)
+    res = ros_node.call(inject, InjectFault.Request(kind='heartbeat', cause='test'))
+    assert res.success, res.message
+    assert ros_node.spin_until(lambda: states[-1].state == IoState.STATE_FAULT
+                               and states[-1].fault == IoState.FAULT_HEARTBEAT, 10.0)
+    n_stops = sum(1 for s in status if s.state == ScanProgress.STATE_PROTECTIVE_STOP)
+    assert ros_node.spin_until(lambda: sum(
+        1 for s in status if s.state == ScanProgress.STATE_PROTECTIVE_STOP) > n_stops
+        or states[-1].state == IoState.STATE_FAULT, 10.0)
+    deadline = time.monotonic() + 10.0
+    while not ros_node.call(reset, Trigger.Request()).success:
+        assert time.monotonic() < deadline, states[-1].fault_cause
+        ros_node.spin_for(0.2)
+    assert ros_node.call(arm, SetBool.Request(data=True)).success
+
+    # the session completes
+    res = ros_node.wait_future(result_future, 120.0).result
+    assert res.success, res.message
+    assert res.points > 0 and res.protective_stops >= 2
+    ros_node.spin_for(0.5)
+
+    # the trigger is high only inside scan segments: in arrival order every trigger rise
+    # follows a scan start and every trigger fall comes before the next scan start
+    scan_high = False
+    trig_high = False
+    for kind, value in log:
+        if kind == 'scan':
+            if value:
+                assert not trig_high, 'trigger still high when the next scan segment started'
+            scan_high = value
+        else:
+            if value:
+                assert scan_high, 'trigger rose outside a scan segment'
+            trig_high = value
+    assert not trig_high
+    # every fault-free scan segment raised the trigger once
+    assert rises('trigger') >= rises('scan') - 2
+    # events in order: consecutive sequence numbers, non-decreasing stamps
+    seq = [e.sequence for e in events]
+    assert seq == list(range(seq[0], seq[0] + len(seq)))
+    stamps = [_stamp(e) for e in events]
+    assert stamps == sorted(stamps)
+    kinds = [e.fault for e in events if e.to_state == IoState.STATE_FAULT]
+    assert kinds[:2] == [IoState.FAULT_SAFETY, IoState.FAULT_HEARTBEAT]
