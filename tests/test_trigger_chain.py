@@ -71,7 +71,9 @@ def test_trigger_chain_faults_reset_and_completion(launch_node: Any, ros_node: A
     res = ros_node.call(arm, SetBool.Request(data=True))
     assert res.success, res.message
     assert ros_node.spin_until(lambda: states[-1].state == IoState.STATE_ARMED, 10.0)
-    ros_node.spin_for(0.5)  # the latched plan reaches the simulator
+    # the latched plan (not the bare scan_path) has reached the simulator
+    assert ros_node.spin_until(lambda: bool(status) and 'scan_plan' in status[-1].message,
+                               20.0), status[-1:]
     log.clear()
 
     handle = ros_node.wait_future(client.send_goal_async(
@@ -85,12 +87,13 @@ def test_trigger_chain_faults_reset_and_completion(launch_node: Any, ros_node: A
 
     # a few scan segments with the trigger, then open the door while acquiring
     assert ros_node.spin_until(lambda: rises('trigger') >= 4 and log[-1] == ('trigger', True),
-                               60.0), open('/tmp/cs/chain_out.txt', 'w').write(sim.output() + '\n=====\n' + io.output())
+                               60.0), (log[-10:], sim.output()[-3000:], io.output()[-2000:])
     res = ros_node.call(safety, SetBool.Request(data=False))
     assert res.success, res.message
     assert ros_node.spin_until(lambda: states[-1].state == IoState.STATE_FAULT, 10.0)
     assert ros_node.spin_until(lambda: any(
         s.state == ScanProgress.STATE_PROTECTIVE_STOP for s in status), 10.0)
+    assert ros_node.spin_until(lambda: states[-1].robot_protective_stop, 10.0)
     fault = [e for e in events if e.to_state == IoState.STATE_FAULT][0]
     assert fault.from_state == IoState.STATE_ACQUIRING and fault.fault == IoState.FAULT_SAFETY
     assert 'safety' in fault.cause
@@ -98,7 +101,7 @@ def test_trigger_chain_faults_reset_and_completion(launch_node: Any, ros_node: A
     ros_node.spin_for(0.3)
     low = [s for s in states if s.state == IoState.STATE_FAULT and not s.scanner_trigger]
     assert low and _stamp(low[0]) - _stamp(fault) <= 0.005 + 0.1
-    assert log[-1] == ('trigger', False)
+    assert [v for k, v in log if k == 'trigger'][-1] is False
     # the robot halts: protective stop, the feedback says why
     stop = [s for s in status if s.state == ScanProgress.STATE_PROTECTIVE_STOP][0]
     assert 'protective stop' in stop.message and 'safety' in stop.message.lower()
@@ -114,14 +117,17 @@ def test_trigger_chain_faults_reset_and_completion(launch_node: Any, ros_node: A
     assert ros_node.spin_until(lambda: states[-1].safety_ok, 10.0)
     res = ros_node.call(reset, Trigger.Request())
     assert res.success, res.message
+    # the robot leaves its protective stop once the module is out of FAULT; then arm
+    assert ros_node.spin_until(lambda: not states[-1].robot_protective_stop, 10.0)
     assert ros_node.call(arm, SetBool.Request(data=True)).success
     resumed = len(status)
     assert ros_node.spin_until(lambda: any(s.state == ScanProgress.STATE_RUNNING
                                            for s in status[resumed:]), 10.0)
-    resume_stamp = min(_stamp(s) for s in status[resumed:]
-                       if s.state == ScanProgress.STATE_RUNNING)
-    # no points while faulted (simulated-time stamps between the stop and the resumption)
-    assert not [c for c in clouds if _stamp(stop) < c < resume_stamp - 0.05]
+    rearmed = [e for e in events if e.to_state == IoState.STATE_ARMED][-1]
+    # no points while faulted: none stamped (simulated time) after the robot reported its
+    # protective stop and before the module was armed again
+    assert _stamp(rearmed) > _stamp(stop)
+    assert not [c for c in clouds if _stamp(stop) < c < _stamp(rearmed)]
     assert len(clouds) >= n_clouds_faulted
 
     # a heartbeat fault (injected) also faults and stops the robot
@@ -131,18 +137,19 @@ def test_trigger_chain_faults_reset_and_completion(launch_node: Any, ros_node: A
     assert res.success, res.message
     assert ros_node.spin_until(lambda: states[-1].state == IoState.STATE_FAULT
                                and states[-1].fault == IoState.FAULT_HEARTBEAT, 10.0)
-    n_stops = sum(1 for s in status if s.state == ScanProgress.STATE_PROTECTIVE_STOP)
-    assert ros_node.spin_until(lambda: sum(
-        1 for s in status if s.state == ScanProgress.STATE_PROTECTIVE_STOP) > n_stops
-        or states[-1].state == IoState.STATE_FAULT, 10.0)
+    # the robot makes a protective stop (its output reaches the module)
+    assert ros_node.spin_until(lambda: states[-1].robot_protective_stop, 10.0)
     deadline = time.monotonic() + 10.0
     while not ros_node.call(reset, Trigger.Request()).success:
         assert time.monotonic() < deadline, states[-1].fault_cause
         ros_node.spin_for(0.2)
+    assert ros_node.spin_until(lambda: not states[-1].robot_protective_stop, 10.0)
     assert ros_node.call(arm, SetBool.Request(data=True)).success
 
     # the session completes
-    res = ros_node.wait_future(result_future, 120.0).result
+    assert ros_node.spin_until(result_future.done, 120.0), (status[-1], states[-1],
+                                                            sim.output()[-3000:])
+    res = result_future.result().result
     assert res.success, res.message
     assert res.points > 0 and res.protective_stops >= 2
     ros_node.spin_for(0.5)

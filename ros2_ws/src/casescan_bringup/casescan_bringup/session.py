@@ -139,6 +139,11 @@ class Session:
         self.report_files: dict[str, Path] = {}
         self.summary: dict[str, Any] = {}
         self._last_bar = 0.0
+        #: One entry per execute_scan goal sent: start index, last pose seen, outcome.
+        self.runs: list[dict[str, Any]] = []
+        #: Set when the recorder died: what the bag lost (see :meth:`recorder_loss`).
+        self.recorder_lost: Optional[dict[str, Any]] = None
+        self._recorder_last: dict[str, Any] = {}
 
     # ---------------------------------------------------------------- helpers
     def say(self, text: str) -> None:
@@ -163,9 +168,25 @@ class Session:
                 raise SessionError(f'timed out after {timeout:g} s {what}')
             self.executor.spin_once(timeout_sec=0.05)
 
-    def _check_alive(self) -> None:
+    def _check_alive(self, sim_may_die: bool = False) -> None:
+        """Raise when a child died.
+
+        :param sim_may_die: raise :class:`SimulatorDied` for the simulator (it is restarted
+            and the goal resumed) instead of a session failure.
+        :raises SimulatorDied: the simulator died and ``sim_may_die``.
+        :raises SessionError: any other child died.
+        """
         for child in self.children:
             if not child.running():
+                if child.label == 'sim' and sim_may_die:
+                    raise SimulatorDied(child.proc.returncode)
+                if child.label == 'recorder' and self.recorder_lost is None:
+                    self.recorder_lost = {'exit_code': child.proc.returncode,
+                                          'last_status': dict(self._recorder_last)}
+                    raise SessionError(
+                        f'the recorder died (exit code {child.proc.returncode}) during the '
+                        'session: the scan is stopped; the bag keeps what was flushed '
+                        '(see "recorder lost" below)')
                 raise SessionError(
                     f'{child.label} ({child.argv[0]}) exited with code {child.proc.returncode}'
                     f'; its last output:\n{child.tail()}')
@@ -230,6 +251,7 @@ class Session:
         def on_status(msg: Any) -> None:
             try:
                 self.recorder_status = json.loads(msg.data)
+                self._recorder_last = self.recorder_status
             except ValueError:
                 pass
         self.node.create_subscription(String, 'recorder/status', on_status, 10)

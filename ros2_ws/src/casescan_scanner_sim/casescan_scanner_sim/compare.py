@@ -283,7 +283,8 @@ def write_png(rows: Sequence[Row], path: str) -> str:
     fig, ax = plt.subplots(figsize=(8, 4))
     x = np.arange(len(rows))
     w = 0.2
-    for k, (s, lab) in enumerate((('outer', 'outer (estimate)'), ('inner', 'inner (estimate)'))):
+    walls = (('outer', 'outer (estimate)'), ('inner', 'inner (estimate)'))
+    for k, (s, lab) in enumerate(walls):
         ax.bar(x + (k - 1.5) * w, [100 * r.rate[s] for r in rows], w, label=lab)
     if any(r.full for r in rows):
         for k, s in enumerate(('outer', 'inner')):
@@ -304,7 +305,7 @@ def write_png(rows: Sequence[Row], path: str) -> str:
 
 
 def markdown(result: Dict[str, Any], png_name: str) -> str:
-    """The study as Markdown.
+    """Render the study as Markdown.
 
     :param result: :func:`compare` result.
     :param png_name: PNG path relative to the Markdown file.
@@ -361,7 +362,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         return 2
     result = compare(full=args.full, spacing=args.spacing)
     print(table(result['rows']))
-    out = args.out or os.path.join(os.path.dirname(os.path.realpath(__file__)), '..', '..', '..', '..', 'docs')
+    here = os.path.dirname(os.path.realpath(__file__))
+    out = args.out or os.path.join(here, '..', '..', '..', '..', 'docs')
     out = os.path.abspath(out)
     png = write_png(result['rows'], os.path.join(out, 'img', 'coverage_study.png'))
     md = os.path.join(out, 'coverage_study.md')

@@ -117,7 +117,9 @@ class ScannerSimNode(Node):
             goal_callback=self._on_goal, cancel_callback=self._on_cancel,
             callback_group=action_group)
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.create_timer(0.1, self._idle_tick, callback_group=sub_group)
+        self._hb_sim = -1e9
+        self._status_wall = 0.0
+        self.create_timer(0.02, self._idle_tick, callback_group=sub_group)
         self._build_sim()
         self._set_outputs(program_running=False, scan_active=False, protective_stop=False,
                           tracking=False, force=True)
@@ -388,7 +390,11 @@ class ScannerSimNode(Node):
             self._publish(self._pub_hb, Bool(data=self._hb_bit))
 
     def _idle_tick(self) -> None:
-        """Idle: heartbeat, outputs refresh, /clock and sim/status at 10 Hz."""
+        """Idle (50 Hz wall): /clock, heartbeat at heartbeat_rate of the clock, sim/status.
+
+        The idle clock runs at ``time_scale`` (real time for 0); the heartbeat follows that
+        clock so an io node on ``use_sim_time`` sees it at ``heartbeat_rate``.
+        """
         if self._busy:
             return
         now = time.monotonic()
@@ -396,11 +402,15 @@ class ScannerSimNode(Node):
         self._clock_wall = now
         scale = float(self._p('time_scale'))
         self._clock_s += elapsed * (scale if scale > 0 else 1.0)
-        if now - self._hb_wall >= 1.0 / float(self._p('heartbeat_rate')) - 0.005:
-            self._heartbeat()
         if scale != 1.0:
             with self._pub_lock:
                 self._publish(self._pub_clock, cv.clock_msg(self._clock_s))
+        if self._clock_s - self._hb_sim >= 1.0 / float(self._p('heartbeat_rate')) - 1e-6:
+            self._hb_sim = self._clock_s
+            self._heartbeat()
+        if now - self._status_wall < 0.1:
+            return
+        self._status_wall = now
         st = ScanProgress(state=ScanProgress.STATE_IDLE)
         st.header.stamp = cv.time_msg(self._clock_s)
         plan_text = self._latest_plan_source or 'none'

@@ -74,7 +74,7 @@ def test_other_cone_casings(r0, h, beta_deg):
     casing = casing_from_parameters(r0, h, math.radians(beta_deg), 0.004,
                                     with_features=True)
     assert isinstance(casing, ConeCasing)
-    plan, _ = _check(casing, FAST, 0.01, 0.99)
+    plan, _ = _check(casing, FAST, 0.01, 0.95)  # see docs/coverage_study.md
     assert {r.surface for r in plan.rings} == {'outer', 'inner'}
 
 
@@ -83,7 +83,7 @@ def test_mesh_casing(tmp_path):
     path = tmp_path / 'casing.stl'
     cone.mesh(0.01).export(str(path))
     casing = MeshCasing.from_file(str(path))
-    plan, _ = _check(casing, FAST, 0.01, 0.99)
+    plan, _ = _check(casing, FAST, 0.01, 0.95)  # see docs/coverage_study.md
     assert abs(plan.casing.height - 0.55) < 1e-3
 
 

@@ -38,10 +38,19 @@ def classify_points(points: np.ndarray, casing: DesignCasing,
     r = np.hypot(points[:, 0], points[:, 1])
     r_out = np.asarray(casing.outer_radius(zc), dtype=float)
     r_in = np.asarray(casing.inner_radius(zc), dtype=float)
-    r_mid = 0.5 * (r_out + r_in)
-    labels = np.where(r >= r_mid, OUTER, INNER).astype(np.int8)
-    stray = (r > r_out + margin) | (r < r_in - margin) | (z < -margin) \
-        | (z > casing.height + margin)
+    # The outer wall is where the design puts it at this (theta, z): milled pockets sit below
+    # the nominal outer radius (a pocket floor of a 4 mm wall milled to 2 mm lies exactly at
+    # mid-wall), bosses above it. Split halfway between the inner wall and that surface.
+    theta = np.mod(np.arctan2(points[:, 1], points[:, 0]), 2.0 * np.pi)
+    nominal = np.asarray(casing.design_thickness(np.zeros(1), np.zeros(1)), dtype=float)
+    nominal_t = float(getattr(casing, 'wall_thickness', nominal.reshape(-1)[0]))
+    radial_per_normal = (r_out - r_in) / nominal_t
+    r_out_design = r_in + radial_per_normal * np.asarray(
+        casing.design_thickness(theta, zc), dtype=float)
+    r_split = 0.5 * (r_out_design + r_in)
+    labels = np.where(r >= r_split, OUTER, INNER).astype(np.int8)
+    stray = (r > np.maximum(r_out, r_out_design) + margin) | (r < r_in - margin) \
+        | (z < -margin) | (z > casing.height + margin)
     labels[stray] = STRAY
     return labels
 

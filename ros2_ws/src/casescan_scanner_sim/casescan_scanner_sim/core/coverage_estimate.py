@@ -407,7 +407,7 @@ class WallSamples:
 
     def window(self, theta_c: float, z_c: float, half_arc: float, half_z: float
                ) -> np.ndarray:
-        """Indices of the samples within an (arc, z) window around ``(theta_c, z_c)``.
+        """Return the indices of the samples within an (arc, z) window around ``(theta_c, z_c)``.
 
         :param theta_c: window centre azimuth, rad.
         :param z_c: window centre height, m.
@@ -517,7 +517,7 @@ class SurfaceGrid:
         self.half_window = self.smax * max(self.tan_u, self.tan_v) + 0.02
 
     def candidates(self, surface: str, T_ws: np.ndarray) -> np.ndarray:
-        """Samples of a wall near the patch a pose looks at.
+        """Return the samples of a wall near the patch a pose looks at.
 
         :param surface: wall.
         :param T_ws: ``(4, 4)`` scanner pose, workpiece frame.
@@ -635,8 +635,11 @@ class WallEstimate:
         return out
 
     def losses_by_band(self, edges: Sequence[float]) -> List[Dict[str, float]]:
-        """:meth:`losses` for the height bands ``edges[k] <= z < edges[k + 1]`` (share of the
-        band's samples)."""
+        """Return :meth:`losses` per height band ``edges[k] <= z < edges[k + 1]``.
+
+        :param edges: band edges, m.
+        :returns: per band the shares of its samples, with ``rate``, ``z0``, ``z1``.
+        """
         out = []
         e = np.asarray(edges, dtype=float)
         for k in range(len(e) - 1):
@@ -780,7 +783,7 @@ def line_of_sight_exclusion(grid: SurfaceGrid, levels: Dict[str, np.ndarray],
                             azimuths: int = 12,
                             standoffs: Sequence[float] = (0.25, 0.30, 0.35)
                             ) -> Dict[str, np.ndarray]:
-    """Samples that no admissible scanner pose can measure, whatever the robot and tracker.
+    """Find the samples no admissible scanner pose can measure, whatever robot and tracker.
 
     Only samples not already seen geometrically (level below ROBOT) are tested. For each,
     scanner origins are placed along directions in a cone about the sample's normal
@@ -813,8 +816,8 @@ def line_of_sight_exclusion(grid: SurfaceGrid, levels: Dict[str, np.ndarray],
         seen = np.zeros(len(todo), dtype=bool)
         for tilt in tilts:
             for a in (np.arange(azimuths) * 2 * math.pi / azimuths if tilt > 0 else [0.0]):
-                v = (math.cos(tilt) * n + math.sin(tilt) * (math.cos(a) * t1
-                                                             + math.sin(a) * t2))
+                v = math.cos(tilt) * n + math.sin(tilt) * (math.cos(a) * t1
+                                                           + math.sin(a) * t2)
                 for s in standoffs:
                     rest = np.flatnonzero(~seen)
                     if len(rest) == 0:

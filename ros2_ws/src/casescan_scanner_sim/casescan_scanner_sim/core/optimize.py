@@ -480,7 +480,7 @@ def _optimize_mode(casing: Any, scanner: ScannerModel, options: planmod.PlanOpti
 
 
 def program_duration(plan: Any) -> float:
-    """Simulated duration of a plan's robot program (motion profiles, positioner turns), s.
+    """Return the simulated duration of a plan's robot program (profiles, turns), s.
 
     :param plan: core scan plan.
     :returns: s.
@@ -505,4 +505,3 @@ register()
 __all__ = ['OptimizeOptions', 'OptimizeReport', 'RingSectors', 'CellModels',
            'optimize_plan', 'presentation_window', 'verify_plan', 'motion_samples',
            'program_duration', 'register', 'METHOD']
-
