@@ -2,21 +2,25 @@
 
 The planner plans a small casing (one outer ring, fast scan moves) and latches the plan;
 the simulator runs it with ``trigger_source:=io`` against the io node (heartbeat required,
-both on the simulator's ``/clock``). The test arms the module, runs ``execute_scan``, opens
+the io node on its own clock,
+the simulator at 2x real time). The test arms the module, runs ``execute_scan``, opens
 the door mid-scan, resets, injects a heartbeat fault, resets again and lets the session
 complete. Checks are on message order and on stamps of one clock (the simulated time),
-never on wall-clock durations.
+never on wall-clock durations: the simulator's events on its stamps (simulated time), the
+io node's on its own.
 """
 import time
 from typing import Any, List, Tuple
 
 NS = '/casescan'
-SIM_PARAMS = {'trigger_source': 'io', 'time_scale': 4.0, 'point_rate': 6000.0, 'seed': 3,
+SIM_PARAMS = {'trigger_source': 'io', 'time_scale': 2.0, 'point_rate': 6000.0, 'seed': 3,
               'casing.height': 0.2, 'casing.with_features': False, 'use_sim_time': False}
 PLANNER_PARAMS = {'casing.height': 0.2, 'casing.with_features': False,
                   'plan.surfaces': 'outer', 'motion.speed': 0.2,
                   'plan.deflection_angles': [0.14]}
-IO_PARAMS = {'require_heartbeat': True, 'use_sim_time': True}
+IO_PARAMS = {'require_heartbeat': True}
+#: Plan poses executed (from the end of the plan: a resumed run, about 15 scan moves).
+TAIL = 36
 
 
 def _stamp(msg: Any) -> float:
@@ -25,7 +29,7 @@ def _stamp(msg: Any) -> float:
 
 def test_trigger_chain_faults_reset_and_completion(launch_node: Any, ros_node: Any) -> None:
     from casescan_msgs.action import ExecuteScan
-    from casescan_msgs.msg import IoEvent, IoState, ScanProgress
+    from casescan_msgs.msg import IoEvent, IoState, ScanPlan, ScanProgress
     from casescan_msgs.srv import InjectFault
     from rclpy.action import ActionClient
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -74,11 +78,16 @@ def test_trigger_chain_faults_reset_and_completion(launch_node: Any, ros_node: A
     # the latched plan (not the bare scan_path) has reached the simulator
     assert ros_node.spin_until(lambda: bool(status) and 'scan_plan' in status[-1].message,
                                20.0), status[-1:]
+    plans: List[Any] = []
+    node.create_subscription(ScanPlan, NS + '/scan_plan', plans.append, latched)
+    assert ros_node.spin_until(lambda: bool(plans), 10.0)
+    start = len(plans[-1].poses) - TAIL
+    assert start > 0
     log.clear()
 
     handle = ros_node.wait_future(client.send_goal_async(
-        ExecuteScan.Goal(), feedback_callback=lambda fb: feedback.append(fb.feedback.progress)),
-        10.0)
+        ExecuteScan.Goal(start_index=start),
+        feedback_callback=lambda fb: feedback.append(fb.feedback.progress)), 10.0)
     assert handle.accepted
     result_future = handle.get_result_async()
 
@@ -123,11 +132,12 @@ def test_trigger_chain_faults_reset_and_completion(launch_node: Any, ros_node: A
     resumed = len(status)
     assert ros_node.spin_until(lambda: any(s.state == ScanProgress.STATE_RUNNING
                                            for s in status[resumed:]), 10.0)
-    rearmed = [e for e in events if e.to_state == IoState.STATE_ARMED][-1]
-    # no points while faulted: none stamped (simulated time) after the robot reported its
-    # protective stop and before the module was armed again
-    assert _stamp(rearmed) > _stamp(stop)
-    assert not [c for c in clouds if _stamp(stop) < c < _stamp(rearmed)]
+    resume = [x for x in status[status.index(stop):] if x.state == ScanProgress.STATE_RUNNING]
+    assert resume
+    # no points while faulted: none stamped (simulated time) after the frame where the robot
+    # stopped and before the frame where it resumed
+    assert _stamp(resume[0]) > _stamp(stop)
+    assert not [c for c in clouds if _stamp(stop) < c < _stamp(resume[0])]
     assert len(clouds) >= n_clouds_faulted
 
     # a heartbeat fault (injected) also faults and stops the robot

@@ -289,7 +289,7 @@ def pvalue(kind: str, value: Any) -> Any:
 
 
 def python_value(msg: Any) -> Any:
-    """The Python value of an rcl_interfaces/ParameterValue (lists for arrays)."""
+    """Return the Python value of an rcl_interfaces/ParameterValue (lists for arrays)."""
     from rclpy.parameter import parameter_value_to_python
 
     value = parameter_value_to_python(msg)
@@ -426,7 +426,7 @@ def facing_pose(z: float, s: float, azimuth: float = AZIMUTH, standoff: float = 
 
 def make_plan(segments: int = 2, length: float = 0.12, z0: float = 0.30,
               pitch: float = 0.06) -> Any:
-    """A short hand-made plan the simulated robot reaches and the tracker sees.
+    """Make a short hand-made plan the simulated robot reaches and the tracker sees.
 
     Approach, then ``segments`` scan moves of ``length`` m (alternating direction, each at
     a height ``pitch`` above the previous, joined by rises), then a retreat. Independent of
@@ -534,7 +534,7 @@ class CaseTable:
         self.rows.append((case, result, lost))
 
     def render(self) -> str:
-        """The table as text (Markdown), with a count line."""
+        """Return the table as text (Markdown), with a count line."""
         if not self.rows:
             return f'{self.title}: no cases run'
         w = [max(len(r[i]) for r in self.rows + [('case', 'result', 'data lost')])

@@ -8,6 +8,7 @@ stay up, and the last good state must be kept. The table of cases is printed at 
 from __future__ import annotations
 
 import math
+import os
 import sys
 import time
 from collections import defaultdict
@@ -337,9 +338,13 @@ HUGE_BOUND_S = 120.0
 
 def test_huge_mesh_answers_within_a_bound(graph: dict, ros: rh.RosTestNode,
                                           tmp_path: Path) -> None:
-    """A ~2M-triangle STL: an answer (plan or refusal with a message) within the bound."""
-    mesh = _cone_mesh(0.0014)
-    assert len(mesh.faces) > 1_900_000
+    """A huge STL: an answer (plan or refusal with a message) within the bound.
+
+    ~1.2M triangles always (about 8 s to load); ~2M triangles with ``CASESCAN_SOAK=1``.
+    """
+    soak = os.environ.get('CASESCAN_SOAK') == '1'
+    mesh = _cone_mesh(0.0014 if soak else 0.0018)
+    assert len(mesh.faces) > (1_900_000 if soak else 1_100_000)
     path = tmp_path / 'huge.stl'
     mesh.export(path)
     client = _plan_client(ros)

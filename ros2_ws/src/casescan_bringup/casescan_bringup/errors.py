@@ -19,3 +19,15 @@ class RecorderError(BringupError):
 
 class SessionError(BringupError):
     """A scan session failed: a node did not come up, a service refused, the goal failed."""
+
+
+class SimulatorDied(SessionError):
+    """The simulator process died during a goal (the runner restarts it and resumes).
+
+    :param code: the process's exit code (negative: killed by that signal).
+    """
+
+    def __init__(self, code: int) -> None:
+        """Keep the exit code."""
+        super().__init__(f'the simulator exited with code {code}')
+        self.code = code

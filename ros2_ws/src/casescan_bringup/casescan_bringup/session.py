@@ -6,6 +6,12 @@ planner for the plan (``plan_scan``, published and latched on ``scan_plan``), ar
 runs ``execute_scan`` with a progress bar on stderr, stops the recorder first and then the
 nodes, writes the report and prints the summary table. SIGINT or SIGTERM cancels the goal,
 closes the bag and stops every process; the exit code is then non-zero.
+
+Failures mid-session: a simulator that dies is started again and the goal is resumed from the
+last completed pose (``start_index``; up to ``session.max_restarts`` times); the runs, the gap
+and the poses run again go to ``session.json``, the report and the summary. A recorder that
+dies stops the scan; its bag is recovered up to the last flushed chunk and the runner says
+what was lost (``session.json`` ``recorder_lost``); the exit code is then 1.
 """
 from __future__ import annotations
 
@@ -22,7 +28,7 @@ from pathlib import Path
 from typing import Any, Callable, Optional, Sequence
 
 from .core.sessionconf import casing_parameters, load_config, progress_line
-from .errors import BringupError, SessionError
+from .errors import BringupError, SessionError, SimulatorDied
 
 EXIT_FAILED = 1
 EXIT_INTERRUPTED = 130
@@ -141,6 +147,8 @@ class Session:
         self._last_bar = 0.0
         #: One entry per execute_scan goal sent: start index, last pose seen, outcome.
         self.runs: list[dict[str, Any]] = []
+        self._action_client: Any = None
+        self._sim_status_wall = 0.0
         #: Set when the recorder died: what the bag lost (see :meth:`recorder_loss`).
         self.recorder_lost: Optional[dict[str, Any]] = None
         self._recorder_last: dict[str, Any] = {}
@@ -158,15 +166,20 @@ class Session:
         return env
 
     def _spin_until(self, predicate: Callable[[], bool], timeout: float,
-                    what: str) -> None:
+                    what: str, sim_may_die: bool = False) -> None:
         end = time.monotonic() + timeout
         while not predicate():
-            self._check_alive()
+            self._check_alive(sim_may_die)
             if self.interrupted:
                 raise SessionError(f'interrupted by {self.interrupted} while {what}')
             if time.monotonic() > end:
                 raise SessionError(f'timed out after {timeout:g} s {what}')
             self.executor.spin_once(timeout_sec=0.05)
+
+    def _pause(self, seconds: float) -> None:
+        """Spin for ``seconds`` (children checked, interruptions honoured)."""
+        until = time.monotonic() + seconds
+        self._spin_until(lambda: time.monotonic() >= until, seconds + 1.0, 'waiting')
 
     def _check_alive(self, sim_may_die: bool = False) -> None:
         """Raise when a child died.
@@ -255,6 +268,11 @@ class Session:
             except ValueError:
                 pass
         self.node.create_subscription(String, 'recorder/status', on_status, 10)
+        from casescan_msgs.msg import ScanProgress
+
+        def on_sim_status(_msg: Any) -> None:
+            self._sim_status_wall = time.time()
+        self.node.create_subscription(ScanProgress, 'sim/status', on_sim_status, 10)
 
     def stop_ros(self) -> None:
         """Destroy the runner's node and context."""
@@ -348,6 +366,13 @@ class Session:
 
     def _on_feedback(self, msg: Any) -> None:
         self.feedback = msg.feedback.progress
+        if self.runs:
+            run = self.runs[-1]
+            pose = int(self.feedback.pose_index)
+            run['pose_index'] = pose
+            # moving to pose p: the segment ending at pose p - 1 is complete
+            run['last_completed'] = max(int(run['start_index']), pose - 1)
+            run['points'] = int(self.feedback.points)
         now = time.monotonic()
         if now - self._last_bar < 0.25:
             return
@@ -362,27 +387,71 @@ class Session:
             print(line, file=self.err, flush=True)
 
     def execute(self) -> Any:
-        """Send the execute_scan goal with the plan and wait for the result (or cancel)."""
+        """Run the execute_scan goal to its result; resume after a simulator death.
+
+        When the simulator process dies mid-goal it is started again, the I/O module is reset
+        and re-armed (its watchdog latched the missing heartbeat), and the goal is sent again
+        with ``start_index`` = the last completed pose seen in the feedback, so the
+        interrupted segment is run again from its start. At most ``session.max_restarts``
+        (default 2) restarts; every run is kept in :attr:`runs` for the report.
+
+        :returns: the result of the last run.
+        :raises SessionError: on interruption, rejection or too many simulator deaths.
+        """
+        start = int(self.s['start_index'])
+        restarts = int(self.s.get('max_restarts', 2))
+        while True:
+            try:
+                self.result = self._execute_from(start)
+                return self.result
+            except SimulatorDied as died:
+                run = self.runs[-1]
+                run['outcome'] = f'simulator died (exit code {died.code})'
+                run['ended_wall'] = time.time()
+                if restarts <= 0:
+                    raise SessionError(f'the simulator died (exit code {died.code}) and no '
+                                       'restart is left (session.max_restarts)') from None
+                restarts -= 1
+                start = int(run['last_completed'])
+                self.say(f"the simulator died (exit code {died.code}) at pose "
+                         f"{run['pose_index']} with {run['points']} points measured in this "
+                         f'run: restarting it, resuming from pose {start}')
+                self.restart_sim()
+                self.recover_io()
+
+    def _execute_from(self, start: int) -> Any:
+        """Send one goal from pose ``start`` and wait for its result.
+
+        :raises SimulatorDied: when the simulator dies before the result.
+        """
         from casescan_msgs.action import ExecuteScan
         from rclpy.action import ActionClient
 
-        client = ActionClient(self.node, ExecuteScan, 'execute_scan')
+        if self._action_client is None:
+            self._action_client = ActionClient(self.node, ExecuteScan, 'execute_scan')
+        client = self._action_client
         self._spin_until(lambda: client.server_is_ready(), 30.0,
-                         'waiting for the execute_scan action server')
+                         'waiting for the execute_scan action server', sim_may_die=True)
         goal = ExecuteScan.Goal()
         goal.plan = self.plan
-        goal.start_index = int(self.s['start_index'])
+        goal.start_index = int(start)
         goal.time_scale = float(self.s['time_scale'])
+        run: dict[str, Any] = {'start_index': int(start), 'pose_index': int(start),
+                               'last_completed': int(start), 'points': 0,
+                               'started_wall': time.time(), 'outcome': 'running',
+                               'recorded_before': self._received('points')}
+        self.runs.append(run)
         future = client.send_goal_async(goal, feedback_callback=self._on_feedback)
-        self._spin_until(future.done, 30.0, 'waiting for the goal to be accepted')
+        self._spin_until(future.done, 30.0, 'waiting for the goal to be accepted',
+                         sim_may_die=True)
         handle = future.result()
         if not handle.accepted:
             raise SessionError('the simulator rejected the execute_scan goal')
         self.goal_handle = handle
-        self.say('scan started')
+        self.say('scan started' if len(self.runs) == 1 else f'scan resumed from pose {start}')
         result_future = handle.get_result_async()
         while not result_future.done():
-            self._check_alive()
+            self._check_alive(sim_may_die=True)
             if self.interrupted:
                 self.say(f'{self.interrupted}: cancelling the scan')
                 cancel = handle.cancel_goal_async()
@@ -394,12 +463,52 @@ class Session:
             self.executor.spin_once(timeout_sec=0.05)
         if self.err.isatty():
             print(file=self.err)
-        self.result = result_future.result().result
-        return self.result
+        result = result_future.result().result
+        run.update(outcome=('completed: ' if result.success else 'failed: ') + result.message,
+                   points=int(result.points), frames=int(result.frames),
+                   last_completed=int(result.last_completed_index), ended_wall=time.time())
+        return result
+
+    def restart_sim(self) -> None:
+        """Start the simulator again (same command line, a new log) and wait until it is up.
+
+        Its node name may linger in the graph after the death, so "up" is the first
+        ``sim/status`` message received after the restart.
+        """
+        index = next(i for i, c in enumerate(self.children) if c.label == 'sim')
+        old = self.children[index]
+        old.stop(1.0)
+        log = old.log.with_name(f'sim.restart{len(self.runs)}.log')
+        since = time.time()
+        self.children[index] = Child('sim', old.node_name, old.argv, self.env(), log)
+        (self.out / 'pids.json').write_text(json.dumps({c.label: c.proc.pid
+                                                        for c in self.children}))
+        self._spin_until(lambda: self._sim_status_wall > since,
+                         float(self.s['startup_timeout']), 'waiting for the restarted simulator')
+        self.say(f'simulator restarted (pid {self.children[index].proc.pid}, log {log})')
+
+    def recover_io(self) -> None:
+        """Reset the I/O fault latched while the simulator was gone and arm again (bounded)."""
+        from std_srvs.srv import SetBool, Trigger
+
+        for name, srv, req in (('io/reset', Trigger, Trigger.Request()),
+                               ('io/arm', SetBool, SetBool.Request(data=True))):
+            end = time.monotonic() + 20.0
+            while True:
+                res = self.call(srv, name, req, 20.0)
+                if res.success:
+                    break
+                if time.monotonic() > end:
+                    raise SessionError(f'{name} refused after the simulator restart: '
+                                       f'{res.message}')
+                self._pause(0.2)
+        self.say('I/O reset and armed again')
 
     def drain(self) -> None:
         """Wait until the recorder has received every point cloud the simulator published."""
         frames = int(getattr(self.result, 'frames', 0)) if self.result is not None else 0
+        if self.runs:  # a resumed scan: the clouds of the earlier runs are already in
+            frames += int(self.runs[-1].get('recorded_before', 0))
         end = time.monotonic() + float(self.s['drain_timeout'])
         while time.monotonic() < end and not self.interrupted:
             self.executor.spin_once(timeout_sec=0.1)
@@ -442,9 +551,78 @@ class Session:
             code = EXIT_FAILED
         if failure:
             self.say(f'error: {failure}')
+        if self.recorder_lost is not None:
+            self.recorder_loss()
+        self.write_session_file()
         self.write_report()
         self.print_summary(exit_codes)
         return code
+
+    def run_rows(self) -> list[dict[str, Any]]:
+        """Return the goal runs with the gaps between them (for the report and the summary).
+
+        :returns: one dict per run: start index, last completed pose, points, outcome, and
+            for a resumed run the gap (wall seconds without a running goal) and the poses run
+            again (from the resume index to the pose the interrupted run had reached).
+        """
+        rows = []
+        for i, run in enumerate(self.runs):
+            row = {k: run.get(k) for k in ('start_index', 'last_completed', 'pose_index',
+                                           'points', 'frames', 'outcome')}
+            if i:
+                prev = self.runs[i - 1]
+                row['gap_s'] = round(float(run['started_wall'])
+                                     - float(prev.get('ended_wall', run['started_wall'])), 3)
+                row['rerun_poses'] = [int(run['start_index']), int(prev['pose_index'])]
+            rows.append(row)
+        return rows
+
+    def write_session_file(self) -> None:
+        """Write ``session.json``: the runs, the gaps, and what the recorder lost."""
+        data = {'runs': self.run_rows(), 'recorder_lost': self.recorder_lost}
+        try:
+            (self.out / 'session.json').write_text(json.dumps(data, indent=2))
+        except OSError as exc:
+            self.say(f'cannot write session.json: {exc}')
+
+    def recorder_loss(self) -> None:
+        """Recover the bag of a recorder that died and say what the bag lost.
+
+        Compares the recovered bag with the recorder's last status (what it had received and
+        written) and with the simulator's feedback (points measured by the end).
+        """
+        from .core.bag import ensure_readable
+
+        lost = self.recorder_lost or {}
+        last = lost.get('last_status') or {}
+        try:
+            recovery = ensure_readable(self.bag)
+        except BringupError as exc:
+            self.say(f'recorder lost: the bag cannot be recovered: {exc}')
+            lost['recovered'] = False
+            return
+        counts = recovery.message_counts if recovery is not None else {}
+        received = {k: int(v) for k, v in (last.get('received') or {}).items()}
+        in_bag = sum(counts.values())
+        points_topic = f"{self.ns.rstrip('/')}/points"
+        measured = int(self.feedback.points) if self.feedback is not None else 0
+        lost.update(recovered=recovery is not None, messages_in_bag=in_bag,
+                    messages_in_bag_by_topic=counts,
+                    received_at_last_status=sum(received.values()),
+                    written_at_last_status=sum(int(v) for v in
+                                               (last.get('written') or {}).values()),
+                    clouds_in_bag=int(counts.get(points_topic, 0)),
+                    clouds_received_at_last_status=received.get(points_topic, 0),
+                    points_measured_by_the_simulator=measured,
+                    truncated_bytes=recovery.lost_bytes if recovery is not None else 0)
+        self.say(f"recorder lost: it died (exit code {lost.get('exit_code')}); the bag was "
+                 f"recovered up to its last flushed chunk: {in_bag} messages kept "
+                 f"({lost['clouds_in_bag']} point clouds); at its last status it had received "
+                 f"{lost['received_at_last_status']} messages "
+                 f"({lost['clouds_received_at_last_status']} clouds) and written "
+                 f"{lost['written_at_last_status']}; everything published after its death is "
+                 f'not in the bag (the simulator had measured {measured} points by the end); '
+                 f"{lost['truncated_bytes']} bytes of an unfinished chunk dropped")
 
     def write_report(self) -> None:
         """Report from the bag (also after a failure, when the bag holds data)."""
@@ -462,6 +640,37 @@ class Session:
             self.summary = report.summary
         except BringupError as exc:
             self.say(f'no report: {exc}')
+            return
+        if len(self.runs) > 1 or self.recorder_lost is not None:
+            self._add_runs_to_report()
+
+    def _add_runs_to_report(self) -> None:
+        """Add the runs (gaps, resumed parts) and the recorder loss to the written report."""
+        self.summary['session_runs'] = self.run_rows()
+        if self.recorder_lost is not None:
+            self.summary['recorder_lost'] = self.recorder_lost
+        lines = ['', '## Session runs', '',
+                 '| run | from pose | last completed pose | points | gap before, s | poses run '
+                 'again | outcome |', '|---|---|---|---|---|---|---|']
+        for i, row in enumerate(self.summary['session_runs']):
+            again = row.get('rerun_poses')
+            lines.append(f"| {i + 1} | {row['start_index']} | {row['last_completed']} | "
+                         f"{row['points']} | {row.get('gap_s', '')} | "
+                         f"{'' if not again else f'{again[0]}..{again[1]}'} | "
+                         f"{row['outcome']} |")
+        if self.recorder_lost is not None:
+            lines += ['', f"Recorder died (exit code {self.recorder_lost.get('exit_code')}): "
+                      f"the bag keeps {self.recorder_lost.get('messages_in_bag')} messages up "
+                      'to its last flushed chunk; later messages are lost.']
+        try:
+            md = self.report_files.get('markdown')
+            if md is not None:
+                Path(md).write_text(Path(md).read_text() + '\n'.join(lines) + '\n')
+            js = self.report_files.get('summary')
+            if js is not None:
+                Path(js).write_text(json.dumps(self.summary, indent=2, default=str))
+        except OSError as exc:
+            self.say(f'cannot add the runs to the report: {exc}')
 
     def print_summary(self, exit_codes: dict[str, int]) -> None:
         """Print the summary table and the paths of bag and report, on stdout."""
@@ -483,6 +692,19 @@ class Session:
         if res is not None:
             print(f'  result: {"success" if res.success else "FAILED"}: {res.message}; '
                   f'{res.points} points in {res.frames} frames, wall {res.wall_duration:.1f} s')
+        if len(self.runs) > 1:
+            print('  runs (the simulator was restarted and the scan resumed):')
+            for i, row in enumerate(self.run_rows()):
+                gap = f", gap {row['gap_s']:.1f} s, poses {row['rerun_poses'][0]}.." \
+                      f"{row['rerun_poses'][1]} run again" if i else ''
+                print(f"    run {i + 1}: from pose {row['start_index']} to "
+                      f"{row['last_completed']}, {row['points']} points{gap}: {row['outcome']}")
+        if self.recorder_lost is not None:
+            rl = self.recorder_lost
+            print(f"  recorder lost: died with exit code {rl.get('exit_code')}; bag recovered "
+                  f"with {rl.get('messages_in_bag', 0)} messages "
+                  f"({rl.get('clouds_in_bag', 0)} clouds); received at its last status "
+                  f"{rl.get('received_at_last_status', 0)}; later data not recorded")
         print(f'  exit codes: {exit_codes}')
         print(f'bag: {self.bag}')
         if self.report_files:

@@ -14,7 +14,18 @@
     noise: true
     collision_margin: 0.005      # m
     collision_stride: 6          # frames between collision checks (and every segment end)
-    heartbeat_rate: 10.0         # Hz
+    heartbeat_rate: 10.0         # Hz (simulated time)
+    positioner:
+      mode: follow               # plans without positioner_yaw: follow (the turntable presents
+                                 # each scan move to the robot, turning during adjustments,
+                                 # rises and approaches only) or fixed (the paper's set-up)
+    unreachable: skip            # skip: leave unreachable poses and the scan moves touching
+                                 # them out, retreat/approach around them, report them; abort
+    tracker_stride: 3            # frames between tracker line-of-sight tests (volume and
+                                 # facing every frame)
+    batch_frames: 30             # frames per batch (IK, tracker, laser)
+    state_rate: 60.0             # Hz (simulated time): scanner_pose, joint_states; 0 = every
+                                 # frame
     feedback_rate: 4.0           # Hz (wall)
     transit_speed: 0.25          # m/s, rises / approach / retreat
     accel: 0.5                   # m/s^2 (paper section 4.2)

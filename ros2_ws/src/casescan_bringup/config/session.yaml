@@ -11,6 +11,7 @@ session:
   point_rate: 60000.0
   time_scale: 0.0               # 0 = as fast as possible, 1 = real time
   start_index: 0                # first pose of the plan to run (resume)
+  max_restarts: 2               # simulator deaths survived: restart it, resume the goal
   startup_timeout: 60.0         # s for every node to appear in the graph
   plan_timeout: 120.0           # s for the planner to answer plan_scan
   stop_timeout: 20.0            # s for a process to exit on SIGTERM

@@ -380,10 +380,15 @@ class ScannerSimNode(Node):
                     self._publish(pubs[name], Bool(data=bool(value)))
 
     def _heartbeat(self, bit: Optional[bool] = None) -> None:
-        """Send one robot heartbeat (rate-limited to 100 Hz wall)."""
+        """Send one robot heartbeat.
+
+        :param bit: the bit the executor scheduled (at ``heartbeat_rate`` of simulated time,
+            always sent: dropping one would open a gap in simulated time when the loop
+            catches up after a slow frame); None = toggle (idle, rate-limited to 100 Hz wall).
+        """
         now = time.monotonic()
         with self._pub_lock:
-            if now - self._hb_wall < 0.01:
+            if bit is None and now - self._hb_wall < 0.01:
                 return
             self._hb_wall = now
             self._hb_bit = (not self._hb_bit) if bit is None else bit
@@ -398,7 +403,9 @@ class ScannerSimNode(Node):
         if self._busy:
             return
         now = time.monotonic()
-        elapsed = now - self._clock_wall
+        # a starved tick advances the idle clock by at most 0.02 s x scale, so the clock
+        # never jumps past the io node's heartbeat watchdog
+        elapsed = min(now - self._clock_wall, 0.02)
         self._clock_wall = now
         scale = float(self._p('time_scale'))
         self._clock_s += elapsed * (scale if scale > 0 else 1.0)
@@ -553,6 +560,7 @@ class ScannerSimNode(Node):
         state_rate = float(self._p('state_rate'))
         state_period = 1.0 / state_rate if state_rate > 0.0 else 0.0
         next_state = 0.0
+        last_paused: Optional[bool] = None
         last: Optional[ex.FrameResult] = None
         hold_reason = ''
         for fr in runner.frames():
@@ -585,15 +593,20 @@ class ScannerSimNode(Node):
             if goal_handle.is_cancel_requested:
                 runner.cancel('canceled by the client')
             hold, protective, reason = self._io_hold(io_mode)
+            changed = False
             if hold and (not runner.paused or reason != hold_reason):
                 runner.pause(reason, protective)
                 self.get_logger().warn(reason)
+                changed = fr.paused != hold or fr.pause_reason != reason
             elif not hold and hold_reason:
                 runner.resume()
                 self.get_logger().info('io module ready again: resuming')
             hold_reason = reason if hold else ''
+            # a stop or a resumption is reported at once (from the frame where it shows)
+            changed = changed or (last_paused is not None and fr.paused != last_paused)
+            last_paused = fr.paused
             now = time.monotonic()
-            if now - last_fb >= fb_period:
+            if now - last_fb >= fb_period or changed:
                 last_fb = now
                 prog = cv.progress_msg(runner.stats, fr, n, stamp)
                 self._publish(self._pub_status, prog)
@@ -604,6 +617,11 @@ class ScannerSimNode(Node):
                 delay = wall0 + (fr.sim_time + dt) / scale - time.monotonic()
                 if delay > 0.0:
                     self._stop.wait(delay)
+                elif delay < -0.05:
+                    # behind by more than 50 ms wall (a slow batch): let simulated time slip
+                    # instead of catching up in a burst, which would advance /clock past the
+                    # io node's heartbeat watchdog before the heartbeats arrive
+                    wall0 -= delay + 0.05
             elif fr.paused:
                 self._stop.wait(dt)
         stats = runner.stats

@@ -56,7 +56,9 @@ def sim(launch_node):
     proc = launch_node('casescan_scanner_sim', 'scanner_sim_node',
                        params={'trigger_source': 'plan', 'time_scale': 0.0,
                                'point_rate': 12000.0, 'seed': 5,
-                               'casing.with_features': False})
+                               'casing.with_features': False,
+                               # every frame of the run fits the queues: none may be lost
+                               'points_qos_depth': 1000})
     proc.wait_for_node('/casescan_scanner_sim', 30.0)
     return proc
 
@@ -77,7 +79,7 @@ def test_execute_plan_points_and_bad_goals(sim, ros_node):
     assert not res.success and 'no plan' in res.message
 
     clouds = []
-    node.create_subscription(PointCloud2, 'points', clouds.append, 50)
+    node.create_subscription(PointCloud2, 'points', clouds.append, 1000)
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
     pub = node.create_publisher(ScanPlan, 'scan_plan', latched)

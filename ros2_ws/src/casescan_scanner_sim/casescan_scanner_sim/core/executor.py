@@ -510,7 +510,7 @@ class ScanExecutor:
     def _executed_path(self, plan: Any, P: np.ndarray, kinds: np.ndarray, trig: np.ndarray,
                        yaw: np.ndarray, bad: set) -> Tuple[mo.PosePath, np.ndarray, np.ndarray,
                                                            List[Tuple[int, str]]]:
-        """The path the robot runs: the plan without the ``bad`` poses, transits around them.
+        """Build the path the robot runs: the plan without the ``bad`` poses, transits around.
 
         :returns: ``(path, source plan index per executed pose, original-pose mask,
             skipped scan moves [(pose index, reason)])``.

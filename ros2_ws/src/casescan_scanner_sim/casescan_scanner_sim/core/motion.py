@@ -432,11 +432,11 @@ class MotionBatch:
     finished: np.ndarray
 
     def __len__(self) -> int:
-        """Number of instants."""
+        """Return the number of instants."""
         return int(self.t.shape[0])
 
     def sample(self, k: int) -> 'MotionSample':
-        """The ``k``-th instant as a :class:`MotionSample`."""
+        """Return the ``k``-th instant as a :class:`MotionSample`."""
         return MotionSample(float(self.t[k]), int(self.segment[k]), int(self.pose_index[k]),
                             int(self.kind[k]), bool(self.trigger[k]), self.pose[k],
                             float(self.yaw[k]), float(self.path_done[k]),
