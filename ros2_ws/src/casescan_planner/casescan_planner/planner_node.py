@@ -66,7 +66,8 @@ _PARAMS: Dict[str, Tuple[Any, str, Optional[Tuple[float, float]]]] = {
     'scanner.sector_angle': (50.0 * _DEG, 'Vertical sector angle theta, rad', (0.001, 2.96)),
     'motion.speed': (0.04, 'Linear scanning speed v, m/s', (0.0001, 2.0)),
     'motion.adjust_time': (0.5, 'Duration of one posture adjustment t, s', (0.0, 60.0)),
-    'plan.method': ('paper', "Planning method: 'paper' (gamma per ring) or 'model' (Eq. 10)",
+    'plan.method': ('paper', "Planning method: 'paper' (gamma per ring), 'model' (Eq. 10) or "
+                    "'optimized' (tracker-aware, turntable indexing, default cell)",
                     None),
     'plan.deflection_angles': ([g * _DEG for g in PAPER_GAMMAS_DEG[4]],
                                "Method 'paper': deflection angle per ring, rad", None),

@@ -671,6 +671,11 @@ def main(args: Optional[list] = None) -> None:
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:  # noqa: BLE001
+        # rclpy's SIGTERM handler shuts the context down; a wait set being built at that
+        # moment fails with RCLError: that is the signal, not an error
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             node.shutdown()

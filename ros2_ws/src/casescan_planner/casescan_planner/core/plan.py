@@ -33,6 +33,7 @@ of the scan move (counter-clockwise about the workpiece z axis), y = z x x.
 """
 from __future__ import annotations
 
+import importlib
 import math
 from dataclasses import dataclass, field, replace
 from typing import Callable, Dict, List, Optional, Sequence, Tuple, Union
@@ -101,6 +102,8 @@ class PlanOptions:
 
         :raises PlanningError: naming the bad option and what is allowed.
         """
+        if self.method not in METHODS:
+            load_method(self.method)
         if self.method not in METHODS:
             raise PlanningError(f'plan.method must be one of {sorted(METHODS)}, got '
                                 f'{self.method!r}')
@@ -566,6 +569,30 @@ PlanMethod = Callable[[Casing, ScannerModel, PlanOptions], ScanPlan]
 #: Registry of planning methods: name -> function(casing, scanner, options) -> ScanPlan.
 #: Other modules add methods (e.g. ``'optimized'``) with :func:`register_method`.
 METHODS: Dict[str, PlanMethod] = {'paper': _method_paper, 'model': _method_model}
+
+
+#: Methods provided by other ROS-free cores, imported on first use: the module registers the
+#: method when imported. ``'optimized'`` needs the simulator's cell models (robot reach,
+#: tracker line of sight, positioner), so it lives in ``casescan_scanner_sim``.
+PLUGIN_METHODS: Dict[str, str] = {'optimized': 'casescan_scanner_sim.core.optimize'}
+
+
+def load_method(name: str) -> None:
+    """Import the module that provides a plug-in planning method, if there is one.
+
+    :param name: method name; names that are neither registered nor plug-ins are ignored
+        (the caller reports them).
+    :raises PlanningError: when the plug-in's package is missing or fails to import.
+    """
+    module = PLUGIN_METHODS.get(name)
+    if module is None or name in METHODS:
+        return
+    try:
+        importlib.import_module(module)
+    except ImportError as exc:
+        raise PlanningError(f'plan.method {name!r} needs the module {module} '
+                            f'(package casescan_scanner_sim), which cannot be imported: {exc}'
+                            ) from exc
 
 
 def register_method(name: str, function: PlanMethod) -> None:
