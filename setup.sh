@@ -8,4 +8,5 @@ if [ -f "$_cs_top/ros2_ws/install/local_setup.sh" ]; then
 else
   echo "casescan: workspace not built yet; run 'make build'" >&2
 fi
+case ":$PATH:" in *":$_cs_top/bin:"*) ;; *) PATH="$_cs_top/bin:$PATH"; export PATH ;; esac
 unset _cs_top

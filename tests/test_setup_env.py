@@ -36,3 +36,12 @@ def test_setup_sh_is_idempotent() -> None:
     assert path.split(':').count(str(ROOT / '.venv' / 'bin')) == 1
     entries = ament.split(':')
     assert len(entries) == len(set(entries))
+
+
+def test_casescan_commands_on_path() -> None:
+    """After sourcing, casescan-report and casescan-session run from any folder."""
+    result = _clean_shell(f'source {ROOT}/setup.sh && casescan-report --help && '
+                          'casescan-session --help')
+    assert result.returncode == 0, result.stderr
+    assert 'usage: casescan-report' in result.stdout
+    assert 'usage: session' in result.stdout

@@ -236,3 +236,46 @@ def test_collisions_reported_with_pose_index(cell):
     poses = sorted({i for i, _ in run.stats.collisions})
     assert poses == [1, 2, 3, 4]
     assert all(b == 'robot/link_5|casing' for _, b in run.stats.collisions)
+
+
+def test_unreachable_pose_skipped_with_retreat_and_approach(cell):
+    plan = _plan()
+    plan.positions[3] = [5.0, 5.0, 0.3]
+    opts = ex.ExecutorOptions(point_rate=12000.0, seed=3, unreachable='skip')
+    run = _executor(cell, plan=plan, options=opts)
+    frames = list(run.frames())
+    st = run.stats
+    assert st.state == ex.SUCCEEDED, st.message
+    assert [i for i, _ in st.unreachable] == [3] and 'out of reach' in st.unreachable[0][1]
+    # the scan move into the unreachable pose is lost and reported; the first one is not
+    assert [i for i, _ in st.skipped_scan_moves] == [3]
+    assert 'unreachable pose 3' in st.skipped_scan_moves[0][1]
+    assert st.skipped_scan_length > 0.0 and 'skipped' in st.message
+    assert st.points > 0 and st.ik_failures == 0
+    assert all(f.sample.kind == mo.KIND_SCAN for f in frames if len(f.points))
+    assert {f.sample.pose_index for f in frames if len(f.points)} == {1}
+    # the robot retreated from pose 2 and approached pose 4 (no frame near pose 3)
+    assert min(np.linalg.norm(f.scanner_pose[:3, 3] - plan.positions[3]) for f in frames) > 1.0
+    np.testing.assert_allclose(frames[-1].scanner_pose[:3, 3], plan.positions[4], atol=1e-6)
+    assert st.last_completed_index == 4 and st.poses_executed == 4
+
+
+def test_positioner_follow_turns_only_outside_scan_moves(cell):
+    run = _executor(cell)
+    assert run.stats.positioner == 'follow'
+    for seg in run.program.segments:
+        if seg.kind == mo.KIND_SCAN:
+            assert seg.yaw0 == seg.yaw1
+    frames = list(run.frames())
+    # the patch at azimuth 135 deg is turned to the robot (scan azimuth pi) during the
+    # first scan move (untilted poses)
+    first_scan = [f for f in frames if f.sample.pose_index == 1]
+    assert all(f.yaw == pytest.approx(math.pi - AZIMUTH) for f in first_scan)
+    opts = ex.ExecutorOptions(point_rate=12000.0, seed=3, positioner_mode='fixed')
+    fixed = _executor(cell, options=opts)
+    assert fixed.stats.positioner == 'fixed'
+    assert all(seg.yaw0 == seg.yaw1 == 0.0 for seg in fixed.program.segments)
+    with pytest.raises(ExecutionError, match='positioner_mode'):
+        _executor(cell, options=ex.ExecutorOptions(positioner_mode='spin'))
+    with pytest.raises(ExecutionError, match='unreachable'):
+        _executor(cell, options=ex.ExecutorOptions(unreachable='ignore'))

@@ -537,10 +537,12 @@ class ScanExecutor:
             src.append(int(s))
             orig.append(bool(o))
 
-        def backed(T: np.ndarray) -> np.ndarray:
+        def backed(T: np.ndarray, y: float) -> np.ndarray:
+            # backed off along the viewing axis; at the edge of the reach (where the back-off
+            # point has no solution) the pose itself
             out = T.copy()
             out[:3, 3] = T[:3, 3] - d * T[:3, 2]
-            return out
+            return out if self._reachable(out[None], np.array([y]))[0] else T.copy()
 
         i = 0
         while i < n:
@@ -558,11 +560,12 @@ class ScanExecutor:
                     why = reasons.get(k) or reasons.get(k - 1) or 'unreachable'
                     culprit = k if k in bad else k - 1
                     skipped.append((k, f'touches unreachable pose {culprit} ({why})'))
-            if a is not None:
-                add(backed(P[a]), mo.KIND_RETREAT, False, yaw[a], a, False)
+            R = None if a is None else backed(P[a], yaw[a])
+            if R is not None:
+                add(R, mo.KIND_RETREAT, False, yaw[a], a, False)
             if b is not None:
-                A = backed(P[b])
-                arc = 0.0 if a is None else self._arc_choice(backed(P[a]), A, yaw[a], yaw[b])
+                A = backed(P[b], yaw[b])
+                arc = 0.0 if R is None else self._arc_choice(R, A, yaw[a], yaw[b])
                 add(A, mo.KIND_APPROACH, False, yaw[b], b, False, arc)
                 add(P[b], mo.KIND_APPROACH, False, yaw[b], b, True)
             i = j + 2

@@ -21,6 +21,8 @@ trigger output is high during it). :class:`MotionProgram` turns the plan into a 
 * ``POSITIONER`` (program-internal, not a plan kind): a yaw change in front of a ``SCAN``
   or ``RETREAT`` motion gets a segment of its own, before it, in which only the positioner
   turns; the scanner stays at rest in the workpiece frame and the trigger is low.
+* A transit (``RISE``, ``APPROACH``) during which the table turns runs straight in the
+  table's base frame: in the workpiece frame it is an arc of minus the turn (below).
 * Arcs: a plan may carry ``arc`` (``(N,)`` rad, optional): the motion into pose ``i``
   then also turns about the workpiece z axis by ``arc[i]`` (a transit around the casing,
   used by the executor to skip unreachable poses); position and orientation are
@@ -540,6 +542,12 @@ class MotionProgram:
         turn = abs(y1 - yaw)
         yaw_time = trapezoid_duration(turn, o.positioner_speed, o.positioner_accel) \
             if turn > 1e-12 else 0.0
+        if yaw_time > 0.0 and kind != KIND_ADJUST and arc == 0.0:
+            # a transit while the table turns runs straight in the table's base frame (the
+            # world): in the workpiece frame it turns back by the table's turn, so position
+            # and orientation are interpolated where the robot moves, without the ambiguity
+            # of a half-turn slerp
+            arc = -(y1 - yaw)
         yaw_fields = dict(yaw_time=yaw_time, yaw_speed=o.positioner_speed,
                           yaw_accel=o.positioner_accel, arc=float(arc))
         if arc != 0.0:
@@ -560,6 +568,13 @@ class MotionProgram:
         else:
             prof = (angle, o.rotation_speed, o.rotation_accel)
         dur = max(t_lin, t_rot, yaw_time)
+        if yaw_time > 0.0:
+            # a transit with a turn: the yaw follows the path parameter (the turntable and
+            # the robot move as one, as the reachability check interpolates them), and the
+            # path's cruise speed is lowered so that the move lasts as long as the turn
+            yaw_fields['yaw_time'] = 0.0
+            if yaw_time > max(t_lin, t_rot) and prof[0] > 0.0:
+                prof = (prof[0], _cruise_for_duration(prof[0], prof[2], dur), prof[2])
         return Segment(index, pose_index, kind, trigger, t, t + dur, p0.copy(), p1.copy(),
                        q0.copy(), q1.copy(), yaw, y1, length, angle, path, 'trapezoid',
                        *prof, **yaw_fields)
@@ -658,6 +673,19 @@ class MotionProgram:
             name = KIND_NAMES[seg.kind]
             out[name] = out.get(name, 0.0) + seg.duration
         return out
+
+
+def _cruise_for_duration(length: float, accel: float, duration: float) -> float:
+    """Cruise speed of a trapezoidal move of ``length`` that lasts ``duration`` (s).
+
+    Solves ``L / v + v / a = T`` for the smaller root; ``T`` must be at least the triangular
+    minimum ``2 sqrt(L / a)``; with an infinite acceleration ``v = L / T``.
+    """
+    if not math.isfinite(accel):
+        return length / duration
+    aT = accel * duration
+    disc = max(aT * aT - 4.0 * accel * length, 0.0)
+    return 0.5 * (aT - math.sqrt(disc))
 
 
 def _unturned(p1: np.ndarray, q1: np.ndarray, arc: float) -> tuple:
