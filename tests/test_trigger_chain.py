@@ -18,7 +18,7 @@ SIM_PARAMS = {'trigger_source': 'io', 'time_scale': 2.0, 'point_rate': 6000.0, '
 PLANNER_PARAMS = {'casing.height': 0.2, 'casing.with_features': False,
                   'plan.surfaces': 'outer', 'motion.speed': 0.2,
                   'plan.deflection_angles': [0.14]}
-IO_PARAMS = {'require_heartbeat': True}
+IO_PARAMS = {'require_heartbeat': True, 'heartbeat_timeout': 2.0}
 #: Plan poses executed (from the end of the plan: a resumed run, about 15 scan moves).
 TAIL = 36
 

@@ -450,8 +450,11 @@ class Session:
         self.goal_handle = handle
         self.say('scan started' if len(self.runs) == 1 else f'scan resumed from pose {start}')
         result_future = handle.get_result_async()
+        stopped_since: Optional[float] = None
+        fault_timeout = float(self.s.get('fault_timeout', 30.0))
         while not result_future.done():
             self._check_alive(sim_may_die=True)
+            stopped_since = self._watch_protective_stop(stopped_since, fault_timeout)
             if self.interrupted:
                 self.say(f'{self.interrupted}: cancelling the scan')
                 cancel = handle.cancel_goal_async()
@@ -468,6 +471,35 @@ class Session:
                    points=int(result.points), frames=int(result.frames),
                    last_completed=int(result.last_completed_index), ended_wall=time.time())
         return result
+
+    def _watch_protective_stop(self, since: Optional[float], timeout: float
+                               ) -> Optional[float]:
+        """Tell the operator about a protective stop; give up when it lasts too long.
+
+        The robot halts while the I/O module is faulted and goes on once an operator resets it
+        (``io/reset``); the runner never resets a fault by itself.
+
+        :param since: monotonic time the current stop was first seen, or None.
+        :param timeout: s a stop may last before the session fails (``session.fault_timeout``).
+        :returns: the updated ``since``.
+        :raises SessionError: when the stop lasts longer than ``timeout``.
+        """
+        from casescan_msgs.msg import ScanProgress
+
+        p = self.feedback
+        if p is None or p.state != ScanProgress.STATE_PROTECTIVE_STOP:
+            if since is not None:
+                self.say('protective stop cleared: the scan goes on')
+            return None
+        now = time.monotonic()
+        if since is None:
+            self.say(f'protective stop: {p.message}; reset the I/O module (io/reset) within '
+                     f'{timeout:.0f} s to go on')
+            return now
+        if now - since > timeout:
+            raise SessionError(f'protective stop for more than {timeout:.0f} s '
+                               f'(session.fault_timeout): {p.message}')
+        return since
 
     def restart_sim(self) -> None:
         """Start the simulator again (same command line, a new log) and wait until it is up.

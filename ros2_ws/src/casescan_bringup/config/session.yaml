@@ -15,6 +15,7 @@ session:
   startup_timeout: 60.0         # s for every node to appear in the graph
   plan_timeout: 120.0           # s for the planner to answer plan_scan
   stop_timeout: 20.0            # s for a process to exit on SIGTERM
+  fault_timeout: 30.0           # s a protective stop (I/O fault) may last before the session fails
   drain_timeout: 30.0           # s for the recorder to receive everything published
   speed: 0.04                   # scanning speed v, m/s (paper)
   adjust_time: 0.5              # posture adjustment time t, s (paper)

@@ -120,6 +120,13 @@ class ScannerSimNode(Node):
         self._hb_sim = -1e9
         self._status_wall = 0.0
         self.create_timer(0.02, self._idle_tick, callback_group=sub_group)
+        # The robot controller's heartbeat runs on its own (wall clock) while a goal executes,
+        # so a slow simulation batch does not look like a dead controller to the io node's
+        # watchdog; a simulation loop that makes no progress for heartbeat_stall_limit s does.
+        self._loop_wall = time.monotonic()
+        self._hb_thread = threading.Thread(target=self._heartbeat_worker, daemon=True,
+                                           name='robot_heartbeat')
+        self._hb_thread.start()
         self._build_sim()
         self._set_outputs(program_running=False, scan_active=False, protective_stop=False,
                           tracking=False, force=True)
@@ -174,6 +181,9 @@ class ScannerSimNode(Node):
            'every segment end)')
         other('frame_id', 'workpiece', 'frame of points, scanner_pose and plans')
         fl('heartbeat_rate', 10.0, 1.0, 100.0, 'robot heartbeat messages per second, Hz')
+        fl('heartbeat_stall_limit', 3.0, 0.1, 60.0,
+           'the heartbeat stops when the simulation loop made no progress for this long, s '
+           '(wall clock)')
         fl('feedback_rate', 4.0, 0.1, 50.0, 'action feedback and sim/status rate (wall), Hz')
         other('wait_for_ready', True, "trigger_source 'io': hold the robot while the io "
               'module is DISARMED (after a fault reset, before arming)')
@@ -394,6 +404,21 @@ class ScannerSimNode(Node):
             self._hb_bit = (not self._hb_bit) if bit is None else bit
             self._publish(self._pub_hb, Bool(data=self._hb_bit))
 
+    def _heartbeat_worker(self) -> None:
+        """Send heartbeats at ``heartbeat_rate`` (wall) while a goal runs and its loop is alive."""
+        while not self._stop.is_set():
+            period = 1.0 / float(self._p('heartbeat_rate'))
+            self._stop.wait(period / 2.0)
+            if not self._busy or self._stop.is_set():
+                continue
+            now = time.monotonic()
+            alive = now - self._loop_wall < float(self._p('heartbeat_stall_limit'))
+            if alive and now - self._hb_wall >= period:
+                try:
+                    self._heartbeat()
+                except Exception:  # noqa: BLE001 - the context may be shutting down
+                    return
+
     def _idle_tick(self) -> None:
         """Idle (50 Hz wall): /clock, heartbeat at heartbeat_rate of the clock, sim/status.
 
@@ -451,6 +476,7 @@ class ScannerSimNode(Node):
             if self._busy:
                 goal_handle.abort()
                 return ExecuteScan.Result(success=False, message='another goal is running')
+            self._loop_wall = time.monotonic()
             self._busy = True
         try:
             return self._run_goal(goal_handle)
@@ -563,7 +589,9 @@ class ScannerSimNode(Node):
         last_paused: Optional[bool] = None
         last: Optional[ex.FrameResult] = None
         hold_reason = ''
+        self._loop_wall = time.monotonic()
         for fr in runner.frames():
+            self._loop_wall = time.monotonic()
             if self._stop.is_set() or not self.context.ok():
                 runner.cancel('node shutting down')
                 break
@@ -646,6 +674,7 @@ class ScannerSimNode(Node):
     def shutdown(self) -> None:
         """Stop a running goal loop and release the simulated cell."""
         self._stop.set()
+        self._hb_thread.join(1.0)
         run = self._executor_run
         if run is not None:
             run.cancel('node shutting down')

@@ -74,6 +74,8 @@ def validate(config: dict[str, Any]) -> None:
     _number(s, 'start_index', 0, 2**32 - 1)
     if 'max_restarts' in s:
         _number(s, 'max_restarts', 0, 100)
+    if 'fault_timeout' in s:
+        _number(s, 'fault_timeout', 0.0, 86400.0)
     for key in ('startup_timeout', 'plan_timeout', 'stop_timeout', 'drain_timeout'):
         _number(s, key, 0.1, 86400.0)
     _number(s, 'speed', 1e-4, 2.0)
