@@ -93,7 +93,8 @@ def test_short_session_records_everything_and_reports_coverage(tmp_path):
         {t: n for t, n in data.topic_counts.items() if n}
     assert data.malformed_clouds == 0 and len(data.points) > 0
     # The simulator's point count (sim/status) equals the points in the bag.
-    assert data.status[-1]['points'] == len(data.points)
+    final = [s for s in data.status if s['state'] != 0][-1]  # idle status follows the goal
+    assert final['points'] == len(data.points)
     # Coverage computed independently from the bag's points.
     casing = casing_of_plan(data.plan)
     pts = data.points[classify_points(data.points, casing) == OUTER]

@@ -10,7 +10,7 @@ ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 export ROS_AUTOMATIC_DISCOVERY_RANGE ROS_DOMAIN_ID
 OUT="${CASESCAN_DEMO_OUT:-$ROOT/demo_output}/$(date +%Y%m%d_%H%M%S)"
 METHOD="${CASESCAN_DEMO_METHOD:-optimized}"
-echo "casescan demo: paper casing, outer + inner walls, method $METHOD -> $OUT"
+echo "casescan demo: paper casing, outer + inner walls, method $METHOD, ROS_DOMAIN_ID $ROS_DOMAIN_ID -> $OUT"
 start=$(date +%s)
 "$ROOT/ros2_ws/install/casescan_bringup/lib/casescan_bringup/session" \
   --casing paper --surfaces both --method "$METHOD" --out "$OUT" "$@"

@@ -266,7 +266,10 @@ def build_report(points: np.ndarray, casing: DesignCasing, *, plan: Optional[Pla
     outer_pts, inner_pts = points[labels == OUTER], points[labels == INNER]
     tmap = wall_thickness(outer_pts, inner_pts, casing, cell) \
         if len(outer_pts) and len(inner_pts) else None
-    last = status[-1] if status else {}
+    # the simulator goes on publishing idle status (state 0) after a goal: the execution's
+    # figures are those of its last non-idle status
+    running = [s for s in status if s.get('state', 0) != 0]
+    last = running[-1] if running else (status[-1] if status else {})
     timing = {
         'planned_s': plan.estimated_duration if plan else None,
         'simulated_s': max((s['sim_time'] for s in status), default=None),

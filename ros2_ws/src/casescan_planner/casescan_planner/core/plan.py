@@ -67,7 +67,8 @@ Casing = Union[ConeCasing, MeshCasing]
 class PlanOptions:
     """Options of :func:`plan_scan` (SI units).
 
-    :param method: planning method, a key of :data:`METHODS` (``'paper'``, ``'model'``).
+    :param method: planning method, a key of :data:`METHODS` (``'paper'``, ``'model'``) or of
+        :data:`PLUGIN_METHODS` (``'optimized'``).
     :param deflection_angles: method ``'paper'``: gamma per ring, rad; one per ring of a
         surface (used for every planned surface), one per planned ring (outer then inner),
         or a single angle for every ring.
