@@ -135,9 +135,6 @@ def test_every_parameter_rejects_bad_values(graph: dict, ros: rh.RosTestNode, ke
     assert not failures, '\n'.join(failures)
 
 
-@pytest.mark.xfail(strict=True, reason='simulator bug: scanner_sim_node accepts '
-                   'casing.mesh_file naming a missing file (validated only when the next goal '
-                   'builds the cell); scanner_sim_node.py is being changed by another engineer')
 def test_sim_rejects_a_missing_mesh_file(graph: dict, ros: rh.RosTestNode) -> None:
     """casing.mesh_file = a missing file must be refused at once, the old value kept."""
     client = rh.ParamClient(ros, rh.node_fqn('sim', NS))
@@ -146,7 +143,7 @@ def test_sim_rejects_a_missing_mesh_file(graph: dict, ros: rh.RosTestNode) -> No
         res = client.set('casing.mesh_file', rh.pvalue('string', '/nonexistent/casing.stl'))
         ok = not res.successful and bool(res.reason)
         TABLE.add('sim casing.mesh_file = missing file',
-                  'refused' if ok else 'ACCEPTED (known simulator bug, xfail)')
+                  'refused' if ok else 'ACCEPTED')
         assert ok, res
     finally:
         client.set('casing.mesh_file', before)

@@ -246,6 +246,10 @@ class ScannerSimNode(Node):
                         or not all(math.isfinite(x) for x in arr)):
                     return SetParametersResult(successful=False,
                                                reason=f'{p.name} must be 3 finite floats')
+            if p.name == 'casing.mesh_file' and v and not os.path.isfile(str(v)):
+                return SetParametersResult(
+                    successful=False, reason=f'casing.mesh_file {v!r}: no such file (STL/OBJ/'
+                    "PLY mesh of the part in metres, or '' for the parametric cone)")
             if p.name == 'points_qos_depth' and self._busy:
                 return SetParametersResult(successful=False,
                                            reason='points_qos_depth applies at start only')
