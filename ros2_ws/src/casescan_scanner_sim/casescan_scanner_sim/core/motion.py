@@ -100,24 +100,7 @@ def trapezoid_position(t: float, length: float, speed: float, accel: float) -> f
     :param accel: acceleration limit (``inf`` allowed).
     :returns: distance covered, in ``[0, length]``.
     """
-    total = trapezoid_duration(length, speed, accel)
-    if total <= 0.0:
-        return length
-    t = min(max(t, 0.0), total)
-    if not math.isfinite(accel):
-        return length * t / total
-    if length >= speed * speed / accel:
-        t_ramp = speed / accel
-        peak = speed
-    else:
-        t_ramp = 0.5 * total
-        peak = accel * t_ramp
-    if t <= t_ramp:
-        return 0.5 * accel * t * t
-    if t <= total - t_ramp:
-        return 0.5 * accel * t_ramp * t_ramp + peak * (t - t_ramp)
-    rest = total - t
-    return length - 0.5 * accel * rest * rest
+    return float(trapezoid_positions(np.array([t], dtype=float), length, speed, accel)[0])
 
 
 def trapezoid_positions(t: np.ndarray, length: float, speed: float,
