@@ -11,7 +11,9 @@ from casescan_planner.core.casing import paper_casing
 from casescan_scanner_sim.core.cell import (CellLayout, default_cell, look_at, pose6_matrix,
                                             positioner_yaw_facing)
 from casescan_scanner_sim.core.robot_model import angled_mount
-from casescan_scanner_sim.core.world import RAY_CHUNK, SimWorld, decimate_mesh
+from casescan_scanner_sim.core import world as world_mod
+from casescan_scanner_sim.core.world import (RAY_CHUNK, SimWorld, decimate_mesh,
+                                             fit_collision_mesh)
 from casescan_scanner_sim.errors import CellError, WorldError
 
 
@@ -160,6 +162,32 @@ def test_decimate_mesh(mesh):
         decimate_mesh(mesh, 0.0)
     with SimWorld(default_cell(), mesh, collision_spacing=0.03) as w:
         assert w.check_collisions() == []
+
+
+def test_large_mesh_gets_a_decimated_collision_copy(monkeypatch):
+    # PyBullet refuses casing meshes above ~150k-180k faces; beyond the budget the world
+    # decimates its collision copy (the laser keeps the full mesh). A small budget stands
+    # in for the real one so the test stays fast.
+    mesh = paper_casing(with_features=True).mesh(spacing=0.006)
+    budget = len(mesh.faces) // 2
+    monkeypatch.setattr(world_mod, 'MAX_COLLISION_FACES', budget)
+    lay = default_cell()
+    with SimWorld(lay, mesh) as w:
+        assert w.collision_spacing is not None
+        assert w.collision_spacing * math.sqrt(3) / 2 <= lay.clearance / 2
+        assert 0 < len(w._collision_mesh.faces) <= budget
+        w.set_joints(np.zeros(6))
+        assert w.check_collisions() == []
+    base = np.eye(4)
+    base[:3, 3] = (-1.15, 0.0, 0.0)
+    moved = lay.with_changes(positioner_base=base, positioner_top_height=1.70)
+    with SimWorld(moved, mesh) as w:
+        w.set_joints(np.zeros(6))
+        assert any(c.body_b == 'casing' for c in w.check_collisions())
+    with SimWorld(lay, paper_casing(with_features=False).mesh(0.05)) as w:
+        assert w.collision_spacing is None            # small meshes are used as they are
+    with pytest.raises(WorldError, match='cannot be decimated'):
+        fit_collision_mesh(mesh, 10, 0.001)
 
 
 def test_custom_mount_builds_its_own_urdf(mesh):

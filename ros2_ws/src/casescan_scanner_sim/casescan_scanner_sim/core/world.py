@@ -122,6 +122,37 @@ def decimate_mesh(mesh: trimesh.Trimesh, spacing: float) -> trimesh.Trimesh:
     return trimesh.Trimesh(vertices=verts, faces=faces, process=False)
 
 
+#: Largest casing collision mesh handed to PyBullet (faces). ``createCollisionShape`` fails
+#: with "Number of indices exceeds the maximum" between 150,000 faces (loads) and 180,000
+#: (fails), measured with the paper casing; larger meshes get a decimated collision copy
+#: (:func:`fit_collision_mesh`) while the laser keeps the full mesh.
+MAX_COLLISION_FACES = 150_000
+
+
+def fit_collision_mesh(mesh: trimesh.Trimesh, max_faces: int, max_error: float
+                       ) -> Tuple[trimesh.Trimesh, float]:
+    """Decimate ``mesh`` (vertex clustering) until it has at most ``max_faces`` faces.
+
+    The grid cell starts at the mesh's mean edge length and grows by 25 % per step.
+
+    :param mesh: input mesh, m.
+    :param max_faces: face budget.
+    :param max_error: largest allowed surface displacement ``spacing * sqrt(3) / 2``, m.
+    :returns: the decimated mesh and its grid spacing, m.
+    :raises WorldError: when the budget needs a displacement above ``max_error``.
+    """
+    spacing = float(np.mean(mesh.edges_unique_length))
+    while True:
+        if spacing * math.sqrt(3.0) / 2.0 > max_error:
+            raise WorldError(f'the casing mesh ({len(mesh.faces)} faces) cannot be decimated '
+                             f'to {max_faces} faces for collision checks within '
+                             f'{max_error * 1000:.1f} mm (half the clearance margin)')
+        out = decimate_mesh(mesh, spacing)
+        if len(out.faces) <= max_faces:
+            return out, spacing
+        spacing *= 1.25
+
+
 class SimWorld:
     """The cell in one PyBullet DIRECT client.
 
@@ -277,6 +308,11 @@ class SimWorld:
         p = self.client
         self._casing_mesh = mesh
         col_mesh = decimate_mesh(mesh, spacing) if spacing is not None else mesh
+        if len(col_mesh.faces) > MAX_COLLISION_FACES:
+            col_mesh, spacing = fit_collision_mesh(mesh, MAX_COLLISION_FACES,
+                                                   self.layout.clearance / 2.0)
+        #: vertex spacing (m) of the decimated collision copy, ``None`` = the mesh as is
+        self.collision_spacing = spacing
         self._collision_mesh = col_mesh
         v = np.asarray(col_mesh.vertices, dtype=float)
         f = np.asarray(col_mesh.faces, dtype=np.int64).reshape(-1)
