@@ -8,6 +8,7 @@
     time_scale: 0.0              # 1 = real time, k = k x real time, 0 = as fast as possible
     trigger_source: io           # io: the io node's io/scanner/trigger; plan: standalone
     wait_for_ready: true         # io mode: hold the robot while the io module is DISARMED
+    trigger_wait: 0.5            # io mode, faster than real time: hold sim time at a scan move's start until the trigger rises (s, wall)
     frame_rate: 60.0             # Hz (the tracker's rate)
     point_rate: 60000.0          # measurements/s (the scanner can do 480000)
     points_qos_depth: 50         # reliable, keep-last

@@ -185,6 +185,9 @@ class ScannerSimNode(Node):
            'the heartbeat stops when the simulation loop made no progress for this long, s '
            '(wall clock)')
         fl('feedback_rate', 4.0, 0.1, 50.0, 'action feedback and sim/status rate (wall), Hz')
+        fl('trigger_wait', 0.5, 0.0, 5.0,
+           "trigger_source 'io', time_scale != 1: at the start of a scan move, hold simulated "
+           'time until the io trigger rises, at most this long (wall), s; 0 = never hold')
         other('wait_for_ready', True, "trigger_source 'io': hold the robot while the io "
               'module is DISARMED (after a fault reset, before arming)')
         fl('transit_speed', mo.DEFAULT_TRANSIT_SPEED, 0.001, 2.0,
@@ -352,6 +355,42 @@ class ScannerSimNode(Node):
 
     def _on_trigger(self, msg: Bool) -> None:
         self._io_trigger = bool(msg.data)
+
+    def _io_trigger_source(self, scale: float) -> Any:
+        """Return the executor's trigger callable for ``trigger_source`` ``'io'``.
+
+        The real chain (scan_active out, io module latency, trigger in) answers within
+        milliseconds of real time; faster than real time that would cost a large share of
+        every scan move's simulated start. So at the first sample of a scan move the
+        callable raises ``scan_active`` at once and holds simulated time until the trigger
+        rises (at most ``trigger_wait`` s of wall time, once per move), as a robot program
+        that waits for the scanner-ready input before it moves. Nothing is held at
+        ``time_scale`` 1 or when the io module is not ARMED/ACQUIRING.
+
+        :param scale: the goal's time scale (0 = as fast as possible).
+        :returns: ``(sample) -> bool``.
+        """
+        held = {'segment': -1}
+        ready = (IoState.STATE_ARMED, IoState.STATE_ACQUIRING)
+
+        def trigger(sample: Any) -> bool:
+            if self._io_trigger:
+                return True
+            wait = float(self._p('trigger_wait'))
+            seg = int(sample.segment)
+            state = self._io_state.state if self._io_state is not None else None
+            if (wait <= 0.0 or scale == 1.0 or sample.kind != mo.KIND_SCAN
+                    or not sample.trigger or held['segment'] == seg or state not in ready):
+                return False
+            held['segment'] = seg
+            self._set_outputs(program_running=True, scan_active=True)
+            deadline = time.monotonic() + wait
+            while not self._io_trigger and time.monotonic() < deadline \
+                    and not self._stop.is_set():
+                time.sleep(0.001)
+            self._loop_wall = time.monotonic()
+            return self._io_trigger
+        return trigger
 
     def _on_io_state(self, msg: IoState) -> None:
         self._io_state = msg
@@ -549,7 +588,7 @@ class ScannerSimNode(Node):
             motion=mo.MotionOptions(accel=float(self._p('accel')),
                                     transit_speed=float(self._p('transit_speed'))))
         io_mode = self._p('trigger_source') == 'io'
-        trigger = (lambda sample: self._io_trigger) if io_mode else 'plan'
+        trigger = self._io_trigger_source(scale) if io_mode else 'plan'
         try:
             runner = ex.ScanExecutor(plan, sim['layout'], sim['laser'], sim['tracker'],
                                      sim['kinematics'], sim['world'], options=options,
