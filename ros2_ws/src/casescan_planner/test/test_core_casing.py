@@ -51,6 +51,43 @@ def test_design_thickness_features(paper):
     assert np.all(paper_casing(False).design_thickness(th, 0.3) == 0.004)
 
 
+def test_pocket_side_edges_are_the_mesh_grid_lines(paper, paper_mesh):
+    """Pocket side edges lie at the azimuths of feature_edges() at every height (issue 8).
+
+    The mesh puts its grid lines there; a design edge elsewhere left sloped mesh faces
+    1-2 mm off the design next to every longitudinal rib.
+    """
+    th_e, _ = paper.feature_edges()
+    for feat in paper.features:
+        if feat.kind != 'pocket':
+            continue
+        half = 0.5 * feat.width / float(paper.outer_radius(feat.z_center))
+        assert np.min(np.abs(th_e - (feat.theta_center + half))) < 1e-9
+        z = feat.z_center + np.linspace(-0.45, 0.45, 7) * feat.height
+        for sign in (-1.0, 1.0):
+            edge = feat.theta_center + sign * half
+            inside = paper.design_thickness(edge - sign * 1e-5, z)
+            outside = paper.design_thickness(edge + sign * 1e-5, z)
+            assert np.allclose(inside, feat.thickness) and np.allclose(outside, 0.004)
+    # the mesh nodes flanking each edge (0.2 mm either side) take the pocket / rib radius
+    # over the pocket's whole height: the step is vertical, no sloped faces
+    v = np.asarray(paper_mesh.vertices)
+    th_v = np.arctan2(v[:, 1], v[:, 0])
+    r_v = np.hypot(v[:, 0], v[:, 1])
+    eps = 2e-4 / float(paper.outer_radius(paper.height))
+    r_in = paper.inner_radius(v[:, 2])
+    cb = math.cos(paper.cone_angle)
+    for feat in paper.features[:12]:
+        half = 0.5 * feat.width / float(paper.outer_radius(feat.z_center))
+        rows = np.abs(v[:, 2] - feat.z_center) < 0.5 * feat.height - 1e-3
+        for sign in (-1.0, 1.0):
+            for off, t in ((-eps, feat.thickness), (eps, 0.004)):
+                col = np.abs(th_v - (feat.theta_center + sign * (half + off))) < 1e-9
+                sel = rows & col & (r_v > r_in + 1e-3)
+                assert sel.sum() > 10
+                assert np.allclose(r_v[sel], r_in[sel] + t / cb, atol=1e-6)
+
+
 def test_mesh_watertight_light_and_featured(paper, paper_mesh):
     m = paper_mesh
     assert m.is_watertight and m.is_winding_consistent

@@ -314,3 +314,35 @@ def test_exports(table4, tmp_path):
         write_plan(table4, str(tmp_path / 'plan.txt'))
     with pytest.raises(ExportError, match='does not exist'):
         write_plan(table4, str(tmp_path / 'nope' / 'plan.mod'))
+
+
+def test_assemble_plan_standoff_per_ring():
+    """assemble_plan(standoffs=...): ring geometry and rises follow each ring's standoff."""
+    from casescan_planner.core.plan import assemble_plan, ring_specs
+    casing = paper_casing(with_features=False)
+    scanner = paper_scanner()
+    options = PlanOptions(surfaces='both')
+    specs, _ = ring_specs(casing, scanner, options)
+    gammas = [math.radians(6.0)] * 3 + [math.radians(20.0)] * 3
+    base = assemble_plan(casing, scanner, options, specs, gammas)
+    aw = [0.30, 0.30, 0.28, 0.25, 0.25, 0.25]
+    plan = assemble_plan(casing, scanner, options, specs, gammas, standoffs=aw)
+    assert plan.scanner is scanner and len(plan) == len(base)
+    cb, sb = math.cos(casing.cone_angle), math.sin(casing.cone_angle)
+    for r, a in zip(plan.rings, aw):
+        sign = 1.0 if r.surface == 'outer' else -1.0
+        assert math.isclose(r.path_radius, r.radius + sign * a * cb)
+        assert math.isclose(r.scanner_height, r.height - sign * a * sb)
+        p0 = plan.positions[r.first_pose]
+        assert math.isclose(math.hypot(p0[0], p0[1]), r.path_radius)
+    # rises: along the generatrix where the standoff repeats, start pose to start pose else
+    for k in (1, 2, 4, 5):
+        r, prev = plan.rings[k], plan.rings[k - 1]
+        d = plan.positions[r.first_pose] - plan.positions[prev.first_pose]
+        assert math.isclose(r.rise_length, float(np.linalg.norm(d)), rel_tol=1e-9)
+    assert plan.rings[1].rise_length == base.rings[1].rise_length
+    assert check_band(plan).ok
+    with pytest.raises(PlanningError, match='standoff'):
+        assemble_plan(casing, scanner, options, specs, gammas, standoffs=[0.3] * 5)
+    with pytest.raises(PlanningError, match='outside the scanner band'):
+        assemble_plan(casing, scanner, options, specs, gammas, standoffs=[0.3] * 5 + [0.41])

@@ -13,6 +13,7 @@ from casescan_planner.core.casing import ConeCasing, MeshCasing, casing_from_par
     paper_casing
 from casescan_planner.core.plan import PlanOptions, paper_options, plan_scan
 from casescan_planner.core.scanner import paper_scanner
+from casescan_planner.errors import PlanningError
 from casescan_scanner_sim.core import coverage_estimate as ce
 from casescan_scanner_sim.core import optimize as op
 from casescan_scanner_sim.core.cell import default_cell
@@ -74,8 +75,14 @@ def test_other_cone_casings(r0, h, beta_deg):
     casing = casing_from_parameters(r0, h, math.radians(beta_deg), 0.004,
                                     with_features=True)
     assert isinstance(casing, ConeCasing)
-    plan, _ = _check(casing, FAST, 0.01, 0.95)  # see docs/coverage_study.md
+    plan, rep = _check(casing, FAST, 0.01, 0.95)  # see docs/coverage_study.md
     assert {r.surface for r in plan.rings} == {'outer', 'inner'}
+    # the shorter inner standoff where it verifies, else the scanner's everywhere
+    n = len(plan.rings) // 2
+    assert rep.standoffs in ([0.30] * 2 * n, [0.30] * n + [0.27] * n)
+    cb = math.cos(casing.cone_angle)
+    for r, aw in zip(plan.rings, rep.standoffs):
+        assert math.isclose(abs(r.path_radius - r.radius), aw * cb)
 
 
 def test_mesh_casing(tmp_path):
@@ -102,3 +109,64 @@ def test_no_window_is_a_clear_error():
         [[1, 0, 0, -6.0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]], dtype=float))
     with pytest.raises(planmod.PlanningError, match='presentation azimuth'):
         op.optimize_plan(casing, SCANNER, far, PlanOptions(surfaces='outer'), opts=FAST)
+
+
+def test_inner_options_verified_and_cover_at_least_as_much():
+    """Issue 8 options: extra sides and the inner standoff give verified plans, no worse."""
+    casing = paper_casing(with_features=True)
+    layout = default_cell()
+    models = op.CellModels(casing, layout)
+    configs = {'before': dict(standoff_inner=0.0, extra_sides_inner=0),
+               'sides': dict(standoff_inner=0.0, extra_sides_inner=2),
+               'aw': dict(standoff_inner=0.25, extra_sides_inner=0)}
+    out = {}
+    try:
+        grid = ce.SurfaceGrid(casing, SCANNER, spacing=0.006, surfaces=('inner',))
+        for name, kw in configs.items():
+            rep = op.OptimizeReport()
+            opts = op.OptimizeOptions(window_step=math.radians(15.0), sector_modes=('side',),
+                                      sample_step=0.08, iterations=2, **kw)
+            plan = op.optimize_plan(casing, SCANNER, layout, PlanOptions(surfaces='inner'),
+                                    opts=opts, models=models, report=rep)
+            assert rep.verified, (name, rep.failures)
+            ok, failures, _, masks, _ = op.verify_plan(plan, models, 0.08)
+            assert ok and np.all(masks.robot_ok), (name, failures)
+            est = ce.estimate_coverage(plan, layout, grid, models.world, models.tracker,
+                                       models.kin, step=0.04)
+            out[name] = (plan, est.walls['inner'].rate, op.program_duration(plan))
+    finally:
+        models.close()
+    before, sides, aw = out['before'], out['sides'], out['aw']
+    assert [r.postures for r in sides[0].rings] == [r.postures + 2 for r in before[0].rings]
+    for r in sides[0].rings:
+        assert math.isclose(r.deflection_angle, 2.0 * math.pi / r.postures)
+        assert r.deflection_angle < r.gamma_max
+    assert sides[1] >= before[1] >= 0.99 and aw[1] >= before[1]
+    assert 0.0 < sides[2] - before[2] < 6 * 2.0      # about one adjustment per added side
+    # the inner path moves out by 0.05 m cos(beta); a longer path, still far below the bound
+    cb = math.cos(casing.cone_angle)
+    for r0, r1 in zip(before[0].rings, aw[0].rings):
+        assert math.isclose(r1.path_radius, r1.radius - 0.25 * cb)
+        assert math.isclose(r1.path_radius - r0.path_radius, 0.05 * cb)
+    assert aw[0].path_length > before[0].path_length and 0.0 < aw[2] - before[2] < 40.0
+    from casescan_planner.core.check import check_band
+    assert check_band(aw[0]).ok
+    assert aw[0].scanner.standoff == SCANNER.standoff     # the plan keeps the scanner
+
+
+def test_ring_gammas_scanners_and_bad_values():
+    specs = [planmod.RingSpec('outer', 0.1, 0.4375, 0.0),
+             planmod.RingSpec('inner', 0.1, 0.433, 0.0)]
+    bounds = [math.radians(6.468), math.radians(22.5)]
+    g0 = op._ring_gammas(specs, bounds, op.OptimizeOptions())
+    assert [planmod.ceil_count(2 * math.pi / g) for g in g0] == [57, 17]
+    g = op._ring_gammas(specs, bounds, op.OptimizeOptions(extra_sides_outer=1,
+                                                          extra_sides_inner=3))
+    assert [planmod.ceil_count(2 * math.pi / x) for x in g] == [58, 20]
+    with pytest.raises(PlanningError, match='extra_sides_inner'):
+        op._ring_gammas(specs, bounds, op.OptimizeOptions(extra_sides_inner=-1))
+    with pytest.raises(PlanningError, match='standoff_inner'):
+        op._ring_scanners(specs, SCANNER, op.OptimizeOptions(standoff_inner=0.45))
+    sc = op._ring_scanners(specs, SCANNER, op.OptimizeOptions(standoff_inner=0.25))
+    assert sc[0] is SCANNER and sc[1].standoff == 0.25
+    assert op.OptimizeOptions().standoff_inner == 0.27    # the measured default

@@ -37,12 +37,14 @@ MAX_MESH_BYTES = 1_000_000_000
 class Feature:
     """A chemically milled feature of the outer wall.
 
-    :param kind: ``'pocket'`` (rectangular in (arc, z), thinner than nominal) or ``'boss'``
-        (round, usually thicker than nominal).
+    :param kind: ``'pocket'`` (rectangular in (theta, z): side edges at constant azimuth,
+        thinner than nominal) or ``'boss'`` (round, usually thicker than nominal).
     :param theta_center: azimuth of the feature centre, rad.
     :param z_center: axial height of the feature centre, m (workpiece frame).
-    :param width: pocket: arc length along the circumference, m (measured at the outer
-        radius of its height); boss: diameter, m.
+    :param width: pocket: arc length along the circumference, m, measured at the nominal
+        outer radius of ``z_center`` (the side edges are radial lines at
+        ``theta_center +/- width / 2 / r(z_center)``, the grid lines of :meth:`ConeCasing.mesh`);
+        boss: diameter, m.
     :param height: pocket: axial extent, m; boss: ignored (round).
     :param thickness: wall thickness inside the feature, normal to the wall, m.
     """
@@ -266,7 +268,10 @@ class ConeCasing:
                 if idx.size == 0:
                     continue
                 zi = zz[idx]
-                arc = _wrap(th[idx] - feat.theta_center) * (self.bottom_radius + zi * tan_b)
+                # pockets: radial side edges (arc at the radius of the centre height, the
+                # mesh's grid lines); bosses: round on the local radius
+                r_arc = self.bottom_radius + (feat.z_center if kind == 'pocket' else zi) * tan_b
+                arc = _wrap(th[idx] - feat.theta_center) * r_arc
                 dz = zi - feat.z_center
                 if kind == 'pocket':
                     inside = (np.abs(arc) <= 0.5 * feat.width) & (np.abs(dz) <= half_z)

@@ -395,7 +395,8 @@ def build_ring(spec: RingSpec, gamma: float, cone_angle: float, scanner: Scanner
 
 def assemble_plan(casing: Casing, scanner: ScannerModel, options: PlanOptions,
                   specs: Sequence[RingSpec], gammas: Sequence[float],
-                  gamma_max: Optional[Sequence[float]] = None, method: str = '') -> ScanPlan:
+                  gamma_max: Optional[Sequence[float]] = None, method: str = '',
+                  standoffs: Optional[Sequence[float]] = None) -> ScanPlan:
     """Build the full plan from rings and their deflection angles (approach ... retreat).
 
     :param casing: casing.
@@ -405,12 +406,27 @@ def assemble_plan(casing: Casing, scanner: ScannerModel, options: PlanOptions,
     :param gammas: deflection angle per ring, rad.
     :param gamma_max: field-model bound per ring, rad (informative).
     :param method: method name recorded in the plan.
+    :param standoffs: viewing distance AW per ring along the wall normal, m, each inside
+        the scanner's ``(standoff_min, standoff_max)`` (default: ``scanner.standoff`` for
+        every ring); the ring's path radius and height follow it, the plan keeps
+        ``scanner``.
     :returns: the plan (band not yet checked).
     :raises PlanningError: on inconsistent inputs or infeasible inner rings.
     """
     cone = _cone_of(casing)
     if len(gammas) != len(specs):
         raise PlanningError(f'{len(gammas)} deflection angles for {len(specs)} rings')
+    if standoffs is not None and len(standoffs) != len(specs):
+        raise PlanningError(f'{len(standoffs)} standoffs for {len(specs)} rings')
+    ring_scanners = [scanner] * len(specs)
+    if standoffs is not None:
+        for k, aw in enumerate(standoffs):
+            aw = float(aw)
+            if not scanner.standoff_min < aw < scanner.standoff_max:
+                raise PlanningError(f'ring {k}: standoff {aw} m outside the scanner band '
+                                    f'({scanner.standoff_min}, {scanner.standoff_max}) m')
+            if aw != scanner.standoff:
+                ring_scanners[k] = replace(scanner, standoff=aw)
     beta = cone.cone_angle
     top = cone.height + options.transfer_clearance
     positions: List[np.ndarray] = []
@@ -432,18 +448,28 @@ def assemble_plan(casing: Casing, scanner: ScannerModel, options: PlanOptions,
     for idx, (spec, gamma) in enumerate(zip(specs, gammas)):
         gmax = float(gamma_max[idx]) if gamma_max is not None else 0.0
         first_of_set = spec.surface != prev_surface
+        ring_scanner = ring_scanners[idx]
         if spec.surface == 'inner':
-            rho = spec.radius - scanner.standoff * math.cos(beta)
+            rho = spec.radius - ring_scanner.standoff * math.cos(beta)
             if rho < options.min_inner_path_radius:
                 raise PlanningError(
                     f'inner ring {idx} at z = {spec.height:.4f} m: the scanner path radius '
                     f'{rho:.4f} m (inner wall radius {spec.radius:.4f} m - standoff '
-                    f'{scanner.standoff} m cos(beta)) is below min_inner_path_radius '
+                    f'{ring_scanner.standoff} m cos(beta)) is below min_inner_path_radius '
                     f'{options.min_inner_path_radius} m: the scanner does not fit inside')
         if first_of_set:
             spec = replace(spec, rise=0.0)
+        elif standoffs is not None and ring_scanner.standoff != ring_scanners[idx - 1].standoff:
+            # the rise runs between the two rings' start poses, not along the generatrix
+            prev = rings[-1]
+            dz = spec.height - prev.height
+            sign = 1.0 if spec.surface == 'outer' else -1.0
+            d_aw = ring_scanner.standoff - ring_scanners[idx - 1].standoff
+            spec = replace(spec, rise=float(math.hypot(
+                spec.radius - prev.radius + sign * d_aw * math.cos(beta),
+                dz - sign * d_aw * math.sin(beta))))
         # Lead-in of a surface set.
-        ring, pos, rot, knd = build_ring(spec, gamma, beta, scanner, idx, 0, gmax)
+        ring, pos, rot, knd = build_ring(spec, gamma, beta, ring_scanner, idx, 0, gmax)
         if first_of_set:
             if prev_surface:
                 # Leave the previous set: back off and go up above the top rim.

@@ -18,7 +18,12 @@ positioner turns than turning at every adjustment (``'follow'``).
 Ring geometry: the paper's layout with overlap compensation (Eq. 3, 11, 16, 17; the field
 covers both rims), the deflection angle of each ring the field model's bound (Eq. 10,
 whole-fan band check) minus ``gamma_margin`` - fewer postures and a shorter path than the
-paper's printed angles. Inner-wall poses are turned by 180 deg about the viewing axis where
+paper's printed angles (``extra_sides_*`` add sides). The inner rings are viewed from
+``standoff_inner`` (0.27 m by default instead of the scanner's 0.30 m): the inner wall
+passes through the field about five times faster than the outer one, and at the nominal
+standoff the points of a 60,000 points/s scan leave holes at the side centres; the
+shorter distance packs the points densely enough (``docs/coverage_study.md``). Inner-wall
+poses are turned by 180 deg about the viewing axis where
 that keeps the flange above the scanner (:func:`~.reach.mount_equivalent_poses`; the field
 is symmetric under that turn), so the plan is executable as it stands.
 
@@ -68,6 +73,25 @@ class OptimizeOptions:
         simulated program wins: ``'side'`` turns the positioner at every posture adjustment
         (the robot repeats one world move; the turn overlaps the adjustment in the robot
         program), ``'sector'`` keeps the yaw over as many sides as the window holds.
+    :param extra_sides_outer: polygon sides added to every outer ring beyond the field
+        model's count ``ceil(2 pi / (gamma_max - gamma_margin))``; the deflection angle
+        becomes ``2 pi / n``. More sides overlap neighbouring fields more (about one
+        posture adjustment of simulated time per side, the scan length shrinks slightly).
+    :param extra_sides_inner: the same for the inner rings.
+    :param standoff_outer: viewing distance of the outer rings along the wall normal, m,
+        inside the scanner's band; 0 = the scanner's standoff (0.30 m).
+    :param standoff_inner: the same for the inner rings. A shorter distance concentrates
+        the points on a smaller field (density ~ 1 / AW^2) and moves the inner path
+        outward, so an inner wall point stays longer in the field: about
+        ``(R - AW) / (R AW)`` times more points per area for wall radius ``R``. The field
+        model's gamma_max, the presentation windows and the verification use it.
+        Default 0.27 m: on the paper casing the inner wall goes from 99.74 % (0.30 m) to
+        99.99 % in the full simulation (99.98 % with a 0.2 s trigger lag) for 14.6 s more
+        program time (622.9 s, paper method 667.4 s); the measured trade-off of these
+        options is in ``docs/coverage_study.md``.
+    :param standoff_fallback: when no verified plan (or no presentation window) exists
+        with ``standoff_outer`` / ``standoff_inner``, plan again with the scanner's
+        standoff on every ring (the report's ``standoffs`` say which was used).
     """
 
     gamma_margin: float = math.radians(0.05)
@@ -78,6 +102,11 @@ class OptimizeOptions:
     sample_step: float = 0.03
     iterations: int = 4
     sector_modes: Tuple[str, ...] = ('side', 'sector')
+    extra_sides_outer: int = 0
+    extra_sides_inner: int = 0
+    standoff_outer: float = 0.0
+    standoff_inner: float = 0.27
+    standoff_fallback: bool = True
 
 
 @dataclass
@@ -111,6 +140,8 @@ class OptimizeReport:
     :param positioner_turns: positioner turns in the plan.
     :param mode: the sector mode chosen (``'side'`` or ``'sector'``).
     :param duration: simulated program duration of the plan, s.
+    :param standoffs: viewing distance of each ring, m (the scanner's where 0 was asked
+        for, or after the fallback of ``standoff_fallback``).
     """
 
     rings: List[RingSectors] = field(default_factory=list)
@@ -120,6 +151,7 @@ class OptimizeReport:
     positioner_turns: int = 0
     mode: str = ''
     duration: float = 0.0
+    standoffs: List[float] = field(default_factory=list)
 
 
 class CellModels:
@@ -370,8 +402,10 @@ def verify_plan(plan: Any, models: CellModels, step: float = 0.03
 
 def _build(casing: Any, scanner: ScannerModel, options: planmod.PlanOptions,
            specs: List[planmod.RingSpec], gammas: List[float], bounds: List[float],
-           sectors: Dict[int, RingSectors], layout: CellLayout) -> planmod.ScanPlan:
-    plan = planmod.assemble_plan(casing, scanner, options, specs, gammas, bounds, METHOD)
+           sectors: Dict[int, RingSectors], layout: CellLayout,
+           standoffs: Optional[List[float]] = None) -> planmod.ScanPlan:
+    plan = planmod.assemble_plan(casing, scanner, options, specs, gammas, bounds, METHOD,
+                                 standoffs=standoffs)
     yaw = _assign_yaw(plan, sectors, layout)
     quat = _apply_flips(plan, sectors)
     turns = int(np.count_nonzero(np.abs(np.diff(yaw)) > 1e-9))
@@ -408,44 +442,126 @@ def optimize_plan(casing: Any, scanner: ScannerModel, layout: Optional[CellLayou
     models = models or CellModels(casing, layout)
     try:
         specs, _ = planmod.ring_specs(casing, scanner, options)
-        bounds = [max_deflection(s.radius, scanner, s.surface) for s in specs]
-        gammas = [max(b - opts.gamma_margin, math.radians(0.5)) for b in bounds]
-        cone = planmod._cone_of(casing)
-        windows = []
-        for k, (spec, g) in enumerate(zip(specs, gammas)):
-            window, flip = presentation_window(spec, g, cone.cone_angle, scanner, models, opts)
-            if window is None:
-                raise PlanningError(
-                    f'optimized: ring {k} ({spec.surface}, z = {spec.height:.3f} m) has no '
-                    'presentation azimuth where the robot reaches it without contact and the '
-                    'tracker sees the scanner; change the cell (robot distance, tracker '
-                    'placement) or the casing placement')
-            windows.append((window, flip))
-        best: Optional[Tuple[float, planmod.ScanPlan, OptimizeReport]] = None
-        for mode in opts.sector_modes:
-            rep = OptimizeReport()
-            plan = _optimize_mode(casing, scanner, options, opts, models, specs, gammas,
-                                  bounds, windows, mode, rep)
-            duration = program_duration(plan)
-            key = (0 if rep.verified else 1, duration)
-            if best is None or key < (0 if best[2].verified else 1, best[0]):
-                best = (duration, plan, rep)
-        assert best is not None
+        _ring_scanners(specs, scanner, opts)            # bad options raise, no fallback
+        _ring_gammas(specs, [math.radians(1.0)] * len(specs), opts)
+        candidates = [opts]
+        if opts.standoff_fallback and (opts.standoff_outer or opts.standoff_inner):
+            candidates.append(replace(opts, standoff_outer=0.0, standoff_inner=0.0))
+        for k, cand in enumerate(candidates):
+            last = k == len(candidates) - 1
+            try:
+                plan, rep = _plan_standoffs(casing, scanner, options, cand, models, specs)
+            except PlanningError:
+                if last:
+                    raise
+                continue
+            if rep.verified or last:
+                break
         if report is not None:
             for name in ('rings', 'verified', 'failures', 'iterations', 'positioner_turns',
-                         'mode', 'duration'):
-                setattr(report, name, getattr(best[2], name))
-        return best[1]
+                         'mode', 'duration', 'standoffs'):
+                setattr(report, name, getattr(rep, name))
+        return plan
     finally:
         if own:
             models.close()
+
+
+def _plan_standoffs(casing: Any, scanner: ScannerModel, options: planmod.PlanOptions,
+                    opts: OptimizeOptions, models: CellModels, specs: List[planmod.RingSpec]
+                    ) -> Tuple[planmod.ScanPlan, OptimizeReport]:
+    """Plan every sector mode with the standoffs of ``opts``; the best plan and its report.
+
+    :param casing: casing.
+    :param scanner: scanner.
+    :param options: planner options.
+    :param opts: optimisation options (their standoffs, extra sides, sector modes).
+    :param models: cell models.
+    :param specs: rings.
+    :returns: ``(plan, report)``: verified plans first, then the shortest program.
+    :raises PlanningError: when a ring has no presentation window.
+    """
+    ring_scanners = _ring_scanners(specs, scanner, opts)
+    standoffs = [sc.standoff for sc in ring_scanners]
+    bounds = [max_deflection(s.radius, sc, s.surface) for s, sc in zip(specs, ring_scanners)]
+    gammas = _ring_gammas(specs, bounds, opts)
+    cone = planmod._cone_of(casing)
+    windows = []
+    for k, (spec, g) in enumerate(zip(specs, gammas)):
+        window, flip = presentation_window(spec, g, cone.cone_angle, ring_scanners[k],
+                                           models, opts)
+        if window is None:
+            raise PlanningError(
+                f'optimized: ring {k} ({spec.surface}, z = {spec.height:.3f} m) has no '
+                'presentation azimuth where the robot reaches it without contact and the '
+                'tracker sees the scanner; change the cell (robot distance, tracker '
+                'placement) or the casing placement')
+        windows.append((window, flip))
+    best: Optional[Tuple[float, planmod.ScanPlan, OptimizeReport]] = None
+    for mode in opts.sector_modes:
+        rep = OptimizeReport(standoffs=list(standoffs))
+        plan = _optimize_mode(casing, scanner, options, opts, models, specs, gammas,
+                              bounds, windows, mode, rep, standoffs)
+        duration = program_duration(plan)
+        key = (0 if rep.verified else 1, duration)
+        if best is None or key < (0 if best[2].verified else 1, best[0]):
+            best = (duration, plan, rep)
+    assert best is not None
+    return best[1], best[2]
+
+
+def _ring_scanners(specs: List[planmod.RingSpec], scanner: ScannerModel,
+                   opts: OptimizeOptions) -> List[ScannerModel]:
+    """Scanner model per ring with the ring's standoff (``standoff_outer`` / ``_inner``).
+
+    :param specs: rings.
+    :param scanner: the scanner.
+    :param opts: options.
+    :returns: one model per ring (``scanner`` itself where the standoff is unchanged).
+    :raises PlanningError: on a standoff outside the scanner's band.
+    """
+    out = []
+    for spec in specs:
+        aw = float(opts.standoff_outer if spec.surface == 'outer' else opts.standoff_inner)
+        if aw == 0.0 or aw == scanner.standoff:
+            out.append(scanner)
+            continue
+        if not scanner.standoff_min < aw < scanner.standoff_max:
+            raise PlanningError(f'standoff_{spec.surface} must be 0 (the scanner\'s) or inside '
+                                f'({scanner.standoff_min}, {scanner.standoff_max}) m, got {aw}')
+        out.append(replace(scanner, standoff=aw))
+    return out
+
+
+def _ring_gammas(specs: List[planmod.RingSpec], bounds: List[float],
+                 opts: OptimizeOptions) -> List[float]:
+    """Deflection angle per ring: the bound minus the margin, then the extra sides.
+
+    :param specs: rings.
+    :param bounds: field-model gamma_max per ring, rad.
+    :param opts: options (``gamma_margin``, ``extra_sides_outer``, ``extra_sides_inner``).
+    :returns: gamma per ring, rad; ``2 pi / (n + extra)`` where sides are added.
+    :raises PlanningError: on a negative number of extra sides.
+    """
+    out = []
+    for spec, b in zip(specs, bounds):
+        extra = int(opts.extra_sides_outer if spec.surface == 'outer'
+                    else opts.extra_sides_inner)
+        if extra < 0:
+            raise PlanningError(f'extra_sides_{spec.surface} must be >= 0, got {extra}')
+        g = max(b - opts.gamma_margin, math.radians(0.5))
+        if extra:
+            g = 2.0 * math.pi / (planmod.ceil_count(2.0 * math.pi / g) + extra)
+        out.append(g)
+    return out
 
 
 def _optimize_mode(casing: Any, scanner: ScannerModel, options: planmod.PlanOptions,
                    opts: OptimizeOptions, models: CellModels, specs: List[planmod.RingSpec],
                    gammas: List[float], bounds: List[float],
                    windows: List[Tuple[Tuple[float, float], bool]], mode: str,
-                   report: OptimizeReport) -> planmod.ScanPlan:
+                   report: OptimizeReport, standoffs: Optional[List[float]] = None
+                   ) -> planmod.ScanPlan:
     """Sector the rings in one mode, build, verify and narrow failing windows."""
     layout = models.layout
     sectors: Dict[int, RingSectors] = {}
@@ -453,7 +569,7 @@ def _optimize_mode(casing: Any, scanner: ScannerModel, options: planmod.PlanOpti
         n = planmod.ceil_count(2.0 * math.pi / g)
         per, count = _sector_plan(n, window, opts, mode)
         sectors[k] = RingSectors(k, specs[k].surface, window, per, count, flip)
-    plan = _build(casing, scanner, options, specs, gammas, bounds, sectors, layout)
+    plan = _build(casing, scanner, options, specs, gammas, bounds, sectors, layout, standoffs)
     for it in range(1, opts.iterations + 1):
         report.iterations = it
         ok, failures, _, _, _ = verify_plan(plan, models, opts.sample_step)
@@ -470,7 +586,8 @@ def _optimize_mode(casing: Any, scanner: ScannerModel, options: planmod.PlanOpti
             per, count = _sector_plan(plan.rings[r].postures,
                                       (lo, hi + 2.0 * opts.window_margin), opts, mode)
             sectors[r] = replace(sec, window=(lo, hi), sides_per_sector=per, sectors=count)
-        plan = _build(casing, scanner, options, specs, gammas, bounds, sectors, layout)
+        plan = _build(casing, scanner, options, specs, gammas, bounds, sectors, layout,
+                      standoffs)
     report.rings = [sectors[k] for k in sorted(sectors)]
     report.positioner_turns = int(np.count_nonzero(np.abs(np.diff(plan.positioner_yaw))
                                                    > 1e-9))
