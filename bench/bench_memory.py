@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import subprocess
 import sys
@@ -79,15 +78,9 @@ print(json.dumps({'faces': int(len(mesh.faces)), 'rows': rows}))
 
 def mesh_file(target: int, folder: str) -> str:
     """Write the paper casing with features meshed to about ``target`` triangles as STL."""
+    from bench_laser import mesh_near
     from casescan_planner.core.casing import paper_casing
-    casing = paper_casing(with_features=True)
-    spacing = 0.005 * math.sqrt(208710.0 / target)
-    mesh = casing.mesh(spacing)
-    for _ in range(3):
-        if abs(len(mesh.faces) / target - 1.0) < 0.05:
-            break
-        spacing *= math.sqrt(len(mesh.faces) / target)
-        mesh = casing.mesh(spacing)
+    mesh, _ = mesh_near(paper_casing(with_features=True), target)
     path = os.path.join(folder, f'casing_{len(mesh.faces)}.stl')
     mesh.export(path)
     return path
