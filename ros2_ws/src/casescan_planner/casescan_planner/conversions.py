@@ -203,15 +203,18 @@ def plan_from_msg(msg: ScanPlanMsg) -> ScanPlan:
         surface = _SURFACE_NAME.get(int(r.surface), 'outer')
         n_sides = max(int(r.postures), 1)
         sign = 1.0 if surface == 'outer' else -1.0
+        # the ring's own standoff (plans may view rings from different distances)
+        aw = sign * (float(r.path_radius) - float(r.radius)) / math.cos(beta)
+        if not (math.isfinite(aw) and aw > 0.0 and abs(aw - scanner.standoff) > 1e-9):
+            aw = scanner.standoff
         rings.append(Ring(index=int(r.index), surface=surface, height=float(r.height),
                           radius=float(r.radius), path_radius=float(r.path_radius),
                           deflection_angle=float(r.deflection_angle), postures=int(r.postures),
                           scan_length=float(r.scan_length), rise_length=float(r.rise_length),
                           first_pose=int(r.first_pose), pose_count=int(r.pose_count),
-                          scanner_height=float(r.height) - sign * scanner.standoff
-                          * math.sin(beta),
+                          scanner_height=float(r.height) - sign * aw * math.sin(beta),
                           adjust_angle=2.0 * math.pi / n_sides,
-                          scan_length_eq2=n_sides * (float(r.radius) + sign * scanner.standoff)
+                          scan_length_eq2=n_sides * (float(r.radius) + sign * aw)
                           * math.tan(float(r.deflection_angle))))
     kinds = np.array(list(msg.segment_kinds), dtype=np.uint8)
     seg = np.concatenate([[0.0], np.linalg.norm(np.diff(pos, axis=0), axis=1)]) if n else \

@@ -357,7 +357,7 @@ def write_tradeoff_png(rows: Sequence[Dict[str, Any]], paper_time: float, path: 
             c = [100.0 * r['full'][d]['rate'][s] for r in rows if d in r['full']]
             ax.plot(t, c, color=color, marker=marker, ls='-' if k == 0 else ':',
                     mfc=color if k == 0 else 'none', label=f'{s}, trigger lag {d:.1f} s')
-            if k == 0:
+            if k == 0 and s == 'inner':
                 for r, x, y in zip(rows, t, c):
                     ax.annotate(r['label'], (x, y), fontsize=6, xytext=(3, 3),
                                 textcoords='offset points')
@@ -538,9 +538,11 @@ def tradeoff_section(rows: Sequence[Dict[str, Any]], paper_time: float, png_name
             'simulation (`run_executor`: executor, Embree laser with stereo-camera '
             'visibility on the 10 mm casing mesh of the demo, 60,000 points/s, measured '
             'like the session report on 1 mm design samples). Trigger lag 0 = the plan\'s '
-            'trigger flags; 0.2 s = the scanner trigger rising 0.2 s of simulated time '
-            'after every scan move starts, which reproduces the point count of the ROS demo '
-            'at `time_scale 0` (its I/O round trip). Bound: the paper method\'s '
+            'trigger flags (the ROS demo since the simulator holds simulated time until the '
+            'io trigger rises, `trigger_wait`); 0.2 s = the scanner trigger rising 0.2 s of '
+            'simulated time after every scan move starts, which reproduces the point count '
+            'of the ROS demo at `time_scale 0` with `trigger_wait: 0` (the I/O round trip): '
+            'the margin for a slow trigger. Bound: the paper method\'s '
             f'{paper_time:.1f} s. The fast estimate does not model the point density, so '
             'it does not see the inner-wall losses.', '',
             tradeoff_table(rows, paper_time), '', f'![trade-off]({png_name})', '',
