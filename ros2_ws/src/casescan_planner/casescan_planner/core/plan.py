@@ -393,6 +393,23 @@ def build_ring(spec: RingSpec, gamma: float, cone_angle: float, scanner: Scanner
     return ring, pos, rot, kinds
 
 
+def scanner_at_standoff(scanner: ScannerModel, standoff: float, what: str) -> ScannerModel:
+    """Return ``scanner`` viewing from ``standoff`` (itself when unchanged).
+
+    :param scanner: the scanner model.
+    :param standoff: viewing distance AW along the wall normal, m, inside
+        ``(standoff_min, standoff_max)``.
+    :param what: what the standoff belongs to, for the error message.
+    :returns: the model.
+    :raises PlanningError: on a standoff outside the scanner's band.
+    """
+    aw = float(standoff)
+    if not scanner.standoff_min < aw < scanner.standoff_max:
+        raise PlanningError(f'{what}: standoff {aw} m outside the scanner band '
+                            f'({scanner.standoff_min}, {scanner.standoff_max}) m')
+    return scanner if aw == scanner.standoff else replace(scanner, standoff=aw)
+
+
 def assemble_plan(casing: Casing, scanner: ScannerModel, options: PlanOptions,
                   specs: Sequence[RingSpec], gammas: Sequence[float],
                   gamma_max: Optional[Sequence[float]] = None, method: str = '',
@@ -418,15 +435,8 @@ def assemble_plan(casing: Casing, scanner: ScannerModel, options: PlanOptions,
         raise PlanningError(f'{len(gammas)} deflection angles for {len(specs)} rings')
     if standoffs is not None and len(standoffs) != len(specs):
         raise PlanningError(f'{len(standoffs)} standoffs for {len(specs)} rings')
-    ring_scanners = [scanner] * len(specs)
-    if standoffs is not None:
-        for k, aw in enumerate(standoffs):
-            aw = float(aw)
-            if not scanner.standoff_min < aw < scanner.standoff_max:
-                raise PlanningError(f'ring {k}: standoff {aw} m outside the scanner band '
-                                    f'({scanner.standoff_min}, {scanner.standoff_max}) m')
-            if aw != scanner.standoff:
-                ring_scanners[k] = replace(scanner, standoff=aw)
+    ring_scanners = [scanner] * len(specs) if standoffs is None else \
+        [scanner_at_standoff(scanner, aw, f'ring {k}') for k, aw in enumerate(standoffs)]
     beta = cone.cone_angle
     top = cone.height + options.transfer_clearance
     positions: List[np.ndarray] = []
@@ -459,7 +469,7 @@ def assemble_plan(casing: Casing, scanner: ScannerModel, options: PlanOptions,
                     f'{options.min_inner_path_radius} m: the scanner does not fit inside')
         if first_of_set:
             spec = replace(spec, rise=0.0)
-        elif standoffs is not None and ring_scanner.standoff != ring_scanners[idx - 1].standoff:
+        elif ring_scanner.standoff != ring_scanners[idx - 1].standoff:
             # the rise runs between the two rings' start poses, not along the generatrix
             prev = rings[-1]
             dz = spec.height - prev.height

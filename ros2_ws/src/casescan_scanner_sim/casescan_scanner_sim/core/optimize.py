@@ -523,13 +523,8 @@ def _ring_scanners(specs: List[planmod.RingSpec], scanner: ScannerModel,
     out = []
     for spec in specs:
         aw = float(opts.standoff_outer if spec.surface == 'outer' else opts.standoff_inner)
-        if aw == 0.0 or aw == scanner.standoff:
-            out.append(scanner)
-            continue
-        if not scanner.standoff_min < aw < scanner.standoff_max:
-            raise PlanningError(f'standoff_{spec.surface} must be 0 (the scanner\'s) or inside '
-                                f'({scanner.standoff_min}, {scanner.standoff_max}) m, got {aw}')
-        out.append(replace(scanner, standoff=aw))
+        out.append(scanner if aw == 0.0 else planmod.scanner_at_standoff(
+            scanner, aw, f'standoff_{spec.surface} (0 = the scanner\'s)'))
     return out
 
 
