@@ -33,7 +33,7 @@ check_tools() {
   command -v cmake >/dev/null 2>&1 || die "cmake not found (needed to build casescan_msgs)" \
     "apt-get install cmake"
   command -v cc >/dev/null 2>&1 || command -v gcc >/dev/null 2>&1 \
-    || die "no C compiler found (needed to build casescan_msgs)" "apt-get install build-essential"
+    || die "no C compiler found (needed to build casescan_msgs and the laser kernel)" "apt-get install build-essential"
   command -v c++ >/dev/null 2>&1 || command -v g++ >/dev/null 2>&1 \
     || die "no C++ compiler found (needed to build casescan_msgs)" "apt-get install g++"
   local inc
@@ -127,6 +127,12 @@ main() {
     > "$ROOT/ros2_ws/log/last_build_output.txt" 2>&1 \
     || { tail -n 40 "$ROOT/ros2_ws/log/last_build_output.txt" >&2; die "colcon build failed" \
          "see ros2_ws/log/last_build_output.txt"; }
+  # the laser's native Embree kernel (compiled once per source and Embree library into
+  # ~/.cache/casescan/native; the laser falls back to numpy/embreex without it)
+  PYTHONPATH="$ROOT/ros2_ws/src/casescan_scanner_sim:${PYTHONPATH:-}" \
+    "$VENV/bin/python" -m casescan_scanner_sim.core.native > /dev/null \
+    || die "building the native laser kernel failed" "see the compiler message above"
+  say "native laser kernel built"
   say "workspace built: source setup.sh to use it"
 }
 

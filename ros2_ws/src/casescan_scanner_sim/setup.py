@@ -9,13 +9,14 @@ setup(
     name=PACKAGE,
     version='0.1.0',
     packages=find_packages(exclude=['test']),
+    package_data={PACKAGE: ['native/*.c']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),
     ] + [('share/' + PACKAGE + '/' + d, glob(d + '/*')) for d in ('config', 'launch', 'urdf')
          if glob(d + '/*')],
     install_requires=['setuptools'],
-    zip_safe=True,
+    zip_safe=False,
     maintainer='casescan maintainers',
     maintainer_email='maintainers@casescan.dev',
     description=(

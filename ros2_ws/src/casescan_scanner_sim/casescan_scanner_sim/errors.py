@@ -35,3 +35,7 @@ class TrackerError(SimError):
 
 class ExecutionError(SimError):
     """A scan plan cannot be executed (bad plan, start index, options, trigger source)."""
+
+
+class NativeError(SimError):
+    """The native Embree kernel cannot be built, loaded or called (compiler, library, ABI)."""

@@ -62,6 +62,9 @@ import numpy as np
 from embreex import rtcore_scene
 from embreex.mesh_construction import TriangleMesh
 
+from casescan_scanner_sim.core import native
+from casescan_scanner_sim.errors import NativeError
+
 #: Golden-ratio conjugate: the default frame-to-frame step of the line phase.
 GOLDEN_STEP = (math.sqrt(5.0) - 1.0) / 2.0
 
@@ -78,6 +81,8 @@ _N_CODES = 6
 _MIN_RAYS_PER_THREAD = 2048
 #: Rays filtered per block inside a worker: the block's temporaries stay in the caches.
 _BLOCK_RAYS = 8192
+#: Ray-casting backends of :class:`LaserScanner`.
+BACKENDS = ('auto', 'native', 'embreex')
 
 
 class LaserError(ValueError):
@@ -239,7 +244,13 @@ class LaserScanner:
         points hidden from a camera are then measured).
     :param measure_occluders: when ``True``, points on occluder meshes are measured too.
     :param n_threads: worker threads per frame (default: up to 2, the CPU count).
-    :raises LaserError: on a bad mesh, scanner model or parameter.
+    :param backend: ``'native'`` runs the per-ray work in the C kernel of
+        :mod:`casescan_scanner_sim.core.native` (Embree 4 directly, high-quality BVH,
+        native threads); ``'embreex'`` in numpy around ``embreex``; ``'auto'`` (default)
+        the native kernel when it can be built here, else ``embreex``. Both apply the same
+        model with the same float32 arithmetic; :attr:`backend` tells which one is used.
+    :raises LaserError: on a bad mesh, scanner model or parameter, or
+        ``backend='native'`` when the native kernel is unavailable.
     """
 
     def __init__(self, mesh: Any, scanner: Any, *, occluders: Sequence[Any] = (),
@@ -247,7 +258,7 @@ class LaserScanner:
                  max_incidence: float = math.radians(70.0), camera_baseline: float = 0.2,
                  camera_axis: str = 'x', check_cameras: bool = True,
                  measure_occluders: bool = False,
-                 n_threads: Optional[int] = None) -> None:
+                 n_threads: Optional[int] = None, backend: str = 'auto') -> None:
         """Validate the parameters and build the Embree scene (see the class docstring)."""
         self.standoff = _scanner_param(scanner, 'standoff')
         self.standoff_min = _scanner_param(scanner, 'standoff_min')
@@ -296,6 +307,8 @@ class LaserScanner:
         if int(n_threads) < 1:
             raise LaserError(f'n_threads must be >= 1, got {n_threads}')
         self.n_threads = int(n_threads)
+        if backend not in BACKENDS:
+            raise LaserError(f'backend must be one of {BACKENDS}, got {backend!r}')
 
         self._tan_u = math.tan(self.fan_angle / 2.0)
         self._tan_v = math.tan(self.sector_angle / 2.0)
@@ -308,18 +321,38 @@ class LaserScanner:
         self.cameras_s = cams
         self._frame_index = 0
 
-        self._scene = rtcore_scene.EmbreeScene()
-        self._geometries: List[Any] = []
-        self.n_triangles = 0
-        for k, m in enumerate([mesh, *occluders]):
-            vertices, faces = _mesh_arrays(m, 'mesh' if k == 0 else f'occluders[{k - 1}]')
-            self._geometries.append(TriangleMesh(self._scene, vertices, faces))
-            self.n_triangles += len(faces)
-        # embreex commits (builds the BVH) lazily on the first query: do it now, so that
-        # frame timings never include the build
-        probe = np.zeros((1, 3), dtype=np.float32)
-        self._scene.run(probe, np.array([[0.0, 0.0, 1.0]], dtype=np.float32))
+        arrays = [_mesh_arrays(m, 'mesh' if k == 0 else f'occluders[{k - 1}]')
+                  for k, m in enumerate([mesh, *occluders])]
+        self.n_triangles = sum(len(f) for _, f in arrays)
         self._pool: Optional[ThreadPoolExecutor] = None
+        self._native: Optional[native.NativeScene] = None
+        self._scene: Any = None
+        #: why the native kernel is not used (``None`` when it is)
+        self.native_error: Optional[str] = None
+        if backend != 'embreex':
+            try:
+                self._native = native.NativeScene(arrays)
+            except NativeError as exc:
+                if backend == 'native':
+                    raise LaserError(f'native laser backend unavailable: {exc}') from None
+                self.native_error = str(exc)
+        #: ray-casting backend in use: ``'native'`` or ``'embreex'``
+        self.backend = 'native' if self._native is not None else 'embreex'
+        if self._native is None:
+            self._scene = rtcore_scene.EmbreeScene()
+            self._geometries = [TriangleMesh(self._scene, v, f) for v, f in arrays]
+            # embreex commits (builds the BVH) lazily on the first query: do it now, so
+            # that frame timings never include the build
+            probe = np.zeros((1, 3), dtype=np.float32)
+            self._scene.run(probe, np.array([[0.0, 0.0, 1.0]], dtype=np.float32))
+        self._params = native.ScanParams(
+            cos2_max_incidence=np.float32(self._cos_max_inc ** 2),
+            standoff_min=self.standoff_min, standoff_max=self.standoff_max,
+            standoff=self.standoff, accuracy=self.accuracy, surface_eps=_SURFACE_EPS,
+            camera_tfar=_CAMERA_TFAR, measure_occluders=int(self.measure_occluders),
+            check_cameras=1)
+        #: camera occlusion queries made so far (both backends)
+        self.camera_rays = 0
 
     # ------------------------------------------------------------------ rates
     @property
@@ -478,7 +511,7 @@ class LaserScanner:
         :returns: dict of ``geomID`` ``(N,)`` int32 (-1 = miss, 0 = workpiece, k =
             ``occluders[k - 1]``), ``primID`` ``(N,)`` int32 face index, ``tfar`` ``(N,)``
             float32 hit parameter, ``Ng`` ``(N, 3)`` float32 unnormalised geometric
-            normal, ``u``/``v`` ``(N,)`` float32 barycentrics.
+            normal (the embreex backend adds ``u``/``v`` barycentrics).
         :raises LaserError: on mismatched shapes.
         """
         o = np.ascontiguousarray(origins, dtype=np.float32)
@@ -486,11 +519,15 @@ class LaserScanner:
         if o.ndim != 2 or o.shape[1] != 3 or d.shape != o.shape:
             raise LaserError(f'origins and directions must both be (N, 3), got {o.shape} '
                              f'and {d.shape}')
-        if tfar is None:
+        t = None
+        if tfar is not None:
+            t = np.array(tfar, dtype=np.float32).reshape(-1)
+            if t.shape[0] != o.shape[0]:
+                raise LaserError(f'tfar must be (N,) = ({o.shape[0]},), got {t.shape}')
+        if self._native is not None:
+            return self._native.intersect(o, d, t)
+        if t is None:
             return self._scene.run(o, d, output=1)
-        t = np.array(tfar, dtype=np.float32).reshape(-1)
-        if t.shape[0] != o.shape[0]:
-            raise LaserError(f'tfar must be (N,) = ({o.shape[0]},), got {t.shape}')
         return self._scene.run(o, d, dists=t, output=1)
 
     # ------------------------------------------------------------------ frames
@@ -582,13 +619,57 @@ class LaserScanner:
             if counts[k]:
                 np.matmul(ds[offs[k]:offs[k + 1]], R32[k].T, out=dw[offs[k]:offs[k + 1]])
         origins = T[:, :3, 3]
-        orig = np.repeat(origins.astype(np.float32), counts, axis=0)
         dz = ds[:, 2]
         # primary rays end at the far end of the depth band (Embree overwrites with hits)
         tmax = np.divide(np.float32(self.standoff_max), dz)
         frame_of_ray = np.repeat(np.arange(k_frames, dtype=np.intp), counts)
         cams = (np.einsum('kij,cj->cki', R, self.cameras_s)
                 + origins[None, :, :]).astype(np.float32)             # (2, K, 3)
+        if self._native is not None:
+            idx, pts, inten, nrm, codes = self._scan_native(
+                dw, origins, frame_of_ray, tmax, dz, eps, cams, with_normals)
+        else:
+            orig = np.repeat(origins.astype(np.float32), counts, axis=0)
+            idx, pts, inten, nrm, codes = self._scan_numpy(
+                dw, orig, tmax, dz, eps, frame_of_ray, cams, with_normals, total)
+        ring = np.take(line, idx)
+        cuts = np.searchsorted(idx, offs)
+        stats = np.bincount(frame_of_ray * _N_CODES + codes,
+                            minlength=_N_CODES * k_frames).reshape(k_frames, _N_CODES)
+        frames = []
+        for k in range(k_frames):
+            a, b = cuts[k], cuts[k + 1]
+            st = stats[k]
+            rej = RejectCounts(miss=int(st[_MISS]), occluder=int(st[_OCCLUDER]),
+                               incidence=int(st[_INCIDENCE]), band=int(st[_BAND]),
+                               camera=int(st[_CAMERA]))
+            nk = int(counts[k])
+            frames.append(ScanFrame(points=pts[a:b], intensity=inten[a:b], line=ring[a:b],
+                                    normals=nrm[a:b] if with_normals else None,
+                                    ray_count=nk, hit_count=nk - rej.miss, rejects=rej))
+        return frames
+
+    def _scan_native(self, dw: np.ndarray, origins: np.ndarray, frame_of_ray: np.ndarray,
+                     tmax: np.ndarray, dz: np.ndarray,
+                     eps: Optional[np.ndarray], cams: np.ndarray, with_normals: bool
+                     ) -> Tuple[np.ndarray, np.ndarray, np.ndarray, Optional[np.ndarray],
+                                np.ndarray]:
+        """Run the batch through the native kernel; return kept indices, points, ... codes."""
+        self._params.check_cameras = int(self.check_cameras)
+        self._params.measure_occluders = int(self.measure_occluders)
+        code, pts, inten, nrm, rays = self._native.scan(
+            self._params, dw, origins, frame_of_ray, tmax, dz, eps, cams, self.n_threads)
+        self.camera_rays += rays
+        idx = np.flatnonzero(code == _KEPT)
+        return (idx, np.take(pts, idx, axis=0), np.take(inten, idx),
+                np.take(nrm, idx, axis=0) if with_normals else None, code)
+
+    def _scan_numpy(self, dw: np.ndarray, orig: np.ndarray, tmax: np.ndarray,
+                    dz: np.ndarray, eps: Optional[np.ndarray], frame_of_ray: np.ndarray,
+                    cams: np.ndarray, with_normals: bool, total: int
+                    ) -> Tuple[np.ndarray, np.ndarray, np.ndarray, Optional[np.ndarray],
+                               np.ndarray]:
+        """Run the batch through numpy and embreex; return kept indices, points, ... codes."""
         codes = np.empty(total, dtype=np.int8)
         n_chunks = max(1, min(self.n_threads, total // _MIN_RAYS_PER_THREAD))
         bounds = np.linspace(0, total, n_chunks + 1).astype(int)
@@ -609,22 +690,7 @@ class LaserScanner:
             pts = np.concatenate([p[1] for p in parts])
             inten = np.concatenate([p[2] for p in parts])
             nrm = np.concatenate([p[3] for p in parts]) if with_normals else None
-        ring = np.take(line, idx)
-        cuts = np.searchsorted(idx, offs)
-        stats = np.bincount(frame_of_ray * _N_CODES + codes,
-                            minlength=_N_CODES * k_frames).reshape(k_frames, _N_CODES)
-        frames = []
-        for k in range(k_frames):
-            a, b = cuts[k], cuts[k + 1]
-            st = stats[k]
-            rej = RejectCounts(miss=int(st[_MISS]), occluder=int(st[_OCCLUDER]),
-                               incidence=int(st[_INCIDENCE]), band=int(st[_BAND]),
-                               camera=int(st[_CAMERA]))
-            nk = int(counts[k])
-            frames.append(ScanFrame(points=pts[a:b], intensity=inten[a:b], line=ring[a:b],
-                                    normals=nrm[a:b] if with_normals else None,
-                                    ray_count=nk, hit_count=nk - rej.miss, rejects=rej))
-        return frames
+        return idx, pts, inten, nrm, codes
 
     def _process(self, a: int, b: int, *args: Any
                  ) -> Tuple[np.ndarray, np.ndarray, np.ndarray, Optional[np.ndarray]]:
@@ -764,6 +830,7 @@ class LaserScanner:
             # segment start -> camera: the direction is unnormalised, so tfar < 1 ends
             # it just short of the camera centre
             occ = self._scene.run(s_start, s_vec, dists=_CAMERA_TFAR, query='OCCLUDED')
+            self.camera_rays += int(s_start.shape[0])
             free = occ < 0
             if not np.all(free):
                 sel = sel[free]
