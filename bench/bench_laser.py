@@ -6,19 +6,21 @@ the outer wall at the scan speed 0.04 m/s with 60 frames/s at the full 480,000 p
 (8,000 rays per frame), and prints one table whose lines are all measured in the same
 run, interleaved round by round (best of ``--repeat``), on the very same rays:
 
-* raw cast: the pipeline's primary rays (same jitter, poses, phases, ``tfar`` bound and
-  batches of ``--batch`` frames), one closest-hit ``scene.run`` per batch, on 1 thread
-  and split over 2 threads (embreex releases the GIL, so 2 threads scale);
+* raw casts: the pipeline's primary rays (same jitter, poses, phases, ``tfar`` bound and
+  batches of ``--batch`` frames), closest hit, through embreex (``scene.run``, 1 thread
+  and split over 2 threads) and through the native kernel on the pipeline's own scene
+  (``NativeScene.intersect`` on 1 and 2 threads);
 * embree floor: every Embree query the full pipeline makes (primary rays and the camera
-  occlusion rays), replayed raw on 2 threads, i.e. the pipeline minus Python/numpy;
+  occlusion rays), cast raw on 2 native threads, i.e. the pipeline minus everything else;
 * the full pipeline (cast + incidence + depth band + noise + stereo camera visibility +
-  PointCloud2 packing of every frame) per frame, in batches of ``--batch`` and of 60
-  frames, and without the camera test.
+  PointCloud2 packing of every frame) on the native backend, per frame, in batches of
+  ``--batch`` and of 60 frames, without the camera test, and the same pipeline on the
+  embreex backend (numpy around embreex, the implementation before the native kernel).
 
-Ratios: ``sim/wall`` = simulated time / wall time (goal >= 10); ``vs raw1``/``vs raw2``
-= a line's throughput over the raw cast's on 1/2 threads (goal >= 0.70); ``vs floor``
-= over the embree floor. Then cost vs mesh size (about 10k, 100k, 500k and 1M
-triangles) and vs point rate. ``--profile`` prints a cProfile of the batched pipeline.
+Ratios: ``sim/wall`` = simulated time / wall time (goal >= 10); ``vs emb2``/``vs nat2``
+= a line's throughput over the raw embreex / raw native cast on 2 threads (goal >= 0.70);
+``vs floor`` = over the embree floor. Then cost vs mesh size (about 10k, 100k, 500k and
+1M triangles) and vs point rate. ``--profile`` prints a cProfile of the batched pipeline.
 
 Run: ``source setup.sh && python bench/bench_laser.py [--quick] [--batch K] [--profile]``.
 """
@@ -134,40 +136,53 @@ def batch_rays(ls: LaserScanner, poses: np.ndarray, n: int, batch: int, seed: in
     return out
 
 
-def measure(ls: LaserScanner, poses: np.ndarray, n: int, batch: int, pool: ThreadPoolExecutor,
-            repeat: int = 5, extra: bool = True) -> Dict[str, float]:
+def measure(ls: LaserScanner, ref: LaserScanner, poses: np.ndarray, n: int, batch: int,
+            pool: ThreadPoolExecutor, repeat: int = 5, extra: bool = True
+            ) -> Dict[str, float]:
     """Wall time per frame (s) of the raw casts and the pipeline variants, interleaved.
 
-    Raw lines cast exactly the pipeline's primary rays (same batching, same ``tfar``);
-    ``embree floor`` replays, raw, every Embree query the full pipeline makes (primary
-    rays and the camera occlusion rays) on two threads.
+    ``ls`` is the pipeline on the native backend, ``ref`` the same mesh on the embreex
+    backend (the numpy/embreex pipeline of earlier versions, and the embreex scene of the
+    raw embreex baseline). Raw lines cast exactly the pipeline's primary rays (same
+    batching, same ``tfar``); ``embree floor`` casts raw, on two native threads, every
+    Embree query the pipeline makes (primary rays and the camera occlusion rays).
     """
     rays = batch_rays(ls, poses, n, batch, seed=1)
-    scene = ls._scene   # the raw baseline uses the very same Embree scene
+    scene = ref._scene     # embreex
+    nat = ls._native       # the pipeline's own native scene
     nf = len(poses)
 
     def raw1() -> None:
         for o, d, t in rays:
             scene.run(o, d, dists=t.copy(), output=1)
 
-    def split2(calls) -> None:
+    def raw2() -> None:
         def half(i: int) -> None:
-            for o, d, t, q, out in calls:
+            for o, d, t in rays:
                 h = len(o) // 2
                 s = slice(0, h) if i == 0 else slice(h, len(o))
-                tt = t[s].copy() if isinstance(t, np.ndarray) else t
-                scene.run(o[s], d[s], dists=tt, query=q, output=out)
+                scene.run(o[s], d[s], dists=t[s].copy(), output=1)
         list(pool.map(half, (0, 1)))
 
-    raw_calls = [(o, d, t, 'INTERSECT', 1) for o, d, t in rays]
+    def native_raw(threads: int) -> Callable[[], None]:
+        def run() -> None:
+            for o, d, t in rays:
+                nat.intersect(o, d, t, n_threads=threads)
+        return run
+
     rec = RecordingScene(scene)
-    ls._scene = rec
+    ref._scene = rec
     rng = np.random.default_rng(1)
     for a in range(0, nf, batch):
         k = len(poses[a:a + batch])
-        ls.scan_frames(poses[a:a + batch], n, rng, phases=phases(a, k))
-    ls._scene = scene
-    all_calls = rec.calls
+        ref.scan_frames(poses[a:a + batch], n, rng, phases=phases(a, k))
+    ref._scene = scene
+    camera_calls = [c for c in rec.calls if c[3] == 'OCCLUDED']
+
+    def floor() -> None:
+        native_raw(2)()
+        for o, d, t, _, _ in camera_calls:
+            nat.occluded(o, d, t, n_threads=2)
 
     def full_single() -> None:
         rng = np.random.default_rng(1)
@@ -175,53 +190,59 @@ def measure(ls: LaserScanner, poses: np.ndarray, n: int, batch: int, pool: Threa
             f = ls.scan_frame(T, n, rng, phase=float(phases(a, 1)[0]))
             to_bytes(pack(f.points, f.intensity, f.line))
 
-    def full_batched(cameras: bool, k: int = batch) -> Callable[[], None]:
+    def full_batched(scanner: LaserScanner, cameras: bool, k: int = batch
+                     ) -> Callable[[], None]:
         def run() -> None:
-            ls.check_cameras = cameras
+            scanner.check_cameras = cameras
             rng = np.random.default_rng(1)
             for a in range(0, nf, k):
                 kk = len(poses[a:a + k])
-                for f in ls.scan_frames(poses[a:a + k], n, rng, phases=phases(a, kk)):
+                for f in scanner.scan_frames(poses[a:a + k], n, rng, phases=phases(a, kk)):
                     to_bytes(pack(f.points, f.intensity, f.line))
-            ls.check_cameras = True
+            scanner.check_cameras = True
         return run
 
-    fns = {'raw cast, 1 thread': raw1,
-           'raw cast, 2 threads': lambda: split2(raw_calls),
-           'embree floor (all rays, 2 thr)': lambda: split2(all_calls)}
+    fns = {'raw embreex cast, 1 thread': raw1,
+           'raw embreex cast, 2 threads': raw2,
+           'raw native cast, 1 thread': native_raw(1),
+           'raw native cast, 2 threads': native_raw(2),
+           'embree floor (all rays, 2 thr)': floor}
     if extra:
         fns['scan_frame (per frame) + pack'] = full_single
-    fns[f'scan_frames {batch} + pack'] = full_batched(True)
+    fns[f'scan_frames {batch} + pack'] = full_batched(ls, True)
     if extra and nf >= 60 and batch != 60:
-        fns['scan_frames 60 + pack'] = full_batched(True, 60)
-    fns[f'no camera test, {batch} + pack'] = full_batched(False)
+        fns['scan_frames 60 + pack'] = full_batched(ls, True, 60)
+    fns[f'no camera test, {batch} + pack'] = full_batched(ls, False)
+    if extra:
+        fns[f'embreex backend, {batch} + pack'] = full_batched(ref, True)
     res = {name: dt / nf for name, dt in timed(fns, repeat).items()}
     points = sum(len(f) for f in ls.scan_frames(poses[:batch], n, np.random.default_rng(2)))
     res['_points_per_frame'] = points / min(batch, nf)
-    res['_camera_rays_per_frame'] = sum(len(c[0]) for c in all_calls
-                                        if c[3] == 'OCCLUDED') / nf
+    res['_camera_rays_per_frame'] = sum(len(c[0]) for c in camera_calls) / nf
     return res
 
 
 def print_main(res: Dict[str, float], n: int) -> None:
     """Print the main table (every figure of it measured in the same interleaved run)."""
     frame_s = 1.0 / FRAME_RATE
-    r1, r2 = res['raw cast, 1 thread'], res['raw cast, 2 threads']
+    e2, n2 = res['raw embreex cast, 2 threads'], res['raw native cast, 2 threads']
     fl = res['embree floor (all rays, 2 thr)']
     print(f'{"line":34s} {"ms/frame":>9s} {"Mrays/s":>8s} {"sim/wall":>9s} '
-          f'{"vs raw1":>8s} {"vs raw2":>8s} {"vs floor":>9s}')
+          f'{"vs emb2":>8s} {"vs nat2":>8s} {"vs floor":>9s}')
     for name, dt in res.items():
         if name.startswith('_'):
             continue
         print(f'{name:34s} {dt * 1e3:9.3f} {n / dt / 1e6:8.2f} {frame_s / dt:9.1f} '
-              f'{r1 / dt:8.2f} {r2 / dt:8.2f} {fl / dt:9.2f}')
+              f'{e2 / dt:8.2f} {n2 / dt:8.2f} {fl / dt:9.2f}')
     print(f'(points kept per frame: {res["_points_per_frame"]:.0f} of {n} rays; camera '
           f'occlusion rays per frame: {res["_camera_rays_per_frame"]:.0f})')
     print('Mrays/s = primary rays per second; sim/wall = simulated / wall time (goal >= 10); '
-          'vs raw1, vs raw2 = throughput relative to a raw closest-hit Embree cast of the '
-          'same primary rays (same batches, same tfar) on 1 / 2 threads (goal >= 0.70); '
-          'vs floor = relative to replaying raw, on 2 threads, every Embree query the '
-          'pipeline makes (primary + camera rays): the cost of the Python/numpy part.')
+          'vs emb2, vs nat2 = throughput relative to a raw closest-hit Embree cast of the '
+          'same primary rays (same batches, same tfar) on 2 threads through embreex / '
+          'through the native kernel on the pipeline\'s own scene (goal >= 0.70); '
+          'vs floor = relative to casting raw, on 2 native threads, every Embree query the '
+          'pipeline makes (primary + camera rays). The scan lines use the native backend '
+          'except "embreex backend" (the numpy/embreex pipeline).')
 
 
 def mesh_near(casing, target: int) -> Tuple[object, float]:
@@ -260,44 +281,53 @@ def main() -> None:
     t0 = time.perf_counter()
     ls = LaserScanner(mesh, scanner, frame_rate=FRAME_RATE)
     build = time.perf_counter() - t0
+    if ls.backend != 'native':
+        sys.exit(f'the native laser kernel is unavailable: {ls.native_error}')
+    ref = LaserScanner(mesh, scanner, frame_rate=FRAME_RATE, backend='embreex')
     n = ls.frame_points
     print(f'\n## 480,000 points/s ({n} rays/frame), paper casing with features, '
-          f'{len(mesh.faces)} triangles (scene build {build:.2f} s), cameras on unless noted')
-    print_main(measure(ls, poses, n, args.batch, pool, args.repeat), n)
+          f'{len(mesh.faces)} triangles (native scene build {build:.2f} s), cameras on '
+          'unless noted')
+    print_main(measure(ls, ref, poses, n, args.batch, pool, args.repeat), n)
+    ref.close()
 
     b = args.batch
     print(f'\n## cost vs mesh size (480,000 points/s, batch {b}, full pipeline = cast + '
-          'filters + cameras + noise + pack)')
-    print(f'{"triangles":>10s} {"build s":>8s} {"raw1 ms":>8s} {"raw2 ms":>8s} '
-          f'{"full ms":>8s} {"sim/wall":>9s} {"vs raw1":>8s} {"vs raw2":>8s} '
-          f'{"nocam ms":>9s} {"sim/wall":>9s} {"vs raw2":>8s}')
+          'filters + cameras + noise + pack, native backend)')
+    head = (f'{"emb2 ms":>8s} {"nat2 ms":>8s} {"full ms":>8s} {"sim/wall":>9s} '
+            f'{"vs emb2":>8s} {"vs nat2":>8s}')
+    print(f'{"triangles":>10s} {"build s":>8s} {head} {"nocam ms":>9s} {"sim/wall":>9s}')
     targets = [10_000, 100_000, 500_000] + ([] if args.quick else [1_000_000])
+
+    def row(res: Dict[str, float]) -> str:
+        e2, n2 = res['raw embreex cast, 2 threads'], res['raw native cast, 2 threads']
+        full = res[f'scan_frames {b} + pack']
+        return (f'{e2 * 1e3:8.3f} {n2 * 1e3:8.3f} {full * 1e3:8.3f} '
+                f'{1 / FRAME_RATE / full:9.1f} {e2 / full:8.2f} {n2 / full:8.2f}')
+
     for target in targets:
         m, _ = mesh_near(casing, target)
         t0 = time.perf_counter()
         lsm = LaserScanner(m, scanner, frame_rate=FRAME_RATE)
         bt = time.perf_counter() - t0
-        res = measure(lsm, poses[:60], n, b, pool, max(3, args.repeat - 2), extra=False)
-        r1, r2 = res['raw cast, 1 thread'], res['raw cast, 2 threads']
-        full = res[f'scan_frames {b} + pack']
+        refm = LaserScanner(m, scanner, frame_rate=FRAME_RATE, backend='embreex')
+        res = measure(lsm, refm, poses[:60], n, b, pool, max(3, args.repeat - 2),
+                      extra=False)
         nocam = res[f'no camera test, {b} + pack']
-        print(f'{len(m.faces):10d} {bt:8.2f} {r1 * 1e3:8.3f} {r2 * 1e3:8.3f} '
-              f'{full * 1e3:8.3f} {1 / FRAME_RATE / full:9.1f} {r1 / full:8.2f} '
-              f'{r2 / full:8.2f} {nocam * 1e3:9.3f} {1 / FRAME_RATE / nocam:9.1f} '
-              f'{r2 / nocam:8.2f}')
+        print(f'{len(m.faces):10d} {bt:8.2f} {row(res)} {nocam * 1e3:9.3f} '
+              f'{1 / FRAME_RATE / nocam:9.1f}')
         lsm.close()
+        refm.close()
 
     print(f'\n## cost vs point rate ({len(mesh.faces)} triangles, batch {b}, '
-          'full pipeline + pack)')
-    print(f'{"points/s":>9s} {"rays/frame":>10s} {"raw1 ms":>8s} {"raw2 ms":>8s} '
-          f'{"full ms":>8s} {"sim/wall":>9s} {"vs raw1":>8s} {"vs raw2":>8s}')
+          'full pipeline + pack, native backend)')
+    print(f'{"points/s":>9s} {"rays/frame":>10s} {head}')
+    ref = LaserScanner(mesh, scanner, frame_rate=FRAME_RATE, backend='embreex')
     for rate in (60_000, 120_000, 240_000, 480_000):
         nr = ls.points_per_frame(float(rate))
-        res = measure(ls, poses[:60], nr, b, pool, max(3, args.repeat - 2), extra=False)
-        r1, r2 = res['raw cast, 1 thread'], res['raw cast, 2 threads']
-        full = res[f'scan_frames {b} + pack']
-        print(f'{rate:9d} {nr:10d} {r1 * 1e3:8.3f} {r2 * 1e3:8.3f} {full * 1e3:8.3f} '
-              f'{1 / FRAME_RATE / full:9.1f} {r1 / full:8.2f} {r2 / full:8.2f}')
+        res = measure(ls, ref, poses[:60], nr, b, pool, max(3, args.repeat - 2), extra=False)
+        print(f'{rate:9d} {nr:10d} {row(res)}')
+    ref.close()
 
     if args.profile:
         prof = cProfile.Profile()

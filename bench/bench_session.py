@@ -10,8 +10,9 @@ duration, wall time, simulated-to-wall ratio, frames/s, points, tracked fraction
 scan time, then the tracked fraction per ring.
 
 Usage: ``python bench/bench_session.py [--rates 60000 480000] [--max-sim-time S]
-[--positioner follow|fixed] [--tracker-stride N] [--profile]``; ``--max-sim-time`` stops
-each run after S simulated seconds (0 = the whole session).
+[--positioner follow|fixed] [--tracker-stride N] [--backends native embreex] [--profile]``;
+``--max-sim-time`` stops each run after S simulated seconds (0 = the whole session). Each
+rate runs with the native laser kernel and with the numpy/embreex path, side by side.
 """
 from __future__ import annotations
 
@@ -34,7 +35,7 @@ from casescan_scanner_sim.core.world import SimWorld
 
 
 def run(rate: float, max_sim_time: float, surfaces: str, positioner: str,
-        tracker_stride: int, profile: bool = False) -> dict:
+        tracker_stride: int, profile: bool = False, backend: str = 'native') -> dict:
     """Simulate the session at one point rate; return the figures.
 
     :param rate: scanner point rate, points/s.
@@ -43,6 +44,7 @@ def run(rate: float, max_sim_time: float, surfaces: str, positioner: str,
     :param positioner: ``'follow'`` or ``'fixed'``.
     :param tracker_stride: tracker line-of-sight test every N frames.
     :param profile: print a cProfile summary of the run.
+    :param backend: laser backend (``'native'`` kernel or the ``'embreex'`` numpy path).
     :returns: a dict of figures.
     """
     casing = paper_casing()
@@ -50,7 +52,7 @@ def run(rate: float, max_sim_time: float, surfaces: str, positioner: str,
     layout = default_cell()
     mesh = casing.mesh(0.005)
     world = SimWorld(layout, mesh, collision_spacing=0.01)
-    laser = LaserScanner(mesh, paper_scanner())
+    laser = LaserScanner(mesh, paper_scanner(), backend=backend)
     tracker = TrackerModel(layout.tracker)
     options = ex.ExecutorOptions(point_rate=rate, seed=1, unreachable='skip',
                                  positioner_mode=positioner, tracker_stride=tracker_stride)
@@ -76,7 +78,8 @@ def run(rate: float, max_sim_time: float, surfaces: str, positioner: str,
     st = runner.stats
     world.close()
     laser.close()
-    return dict(rate=rate, poses=len(plan.kinds), program=runner.program.duration,
+    return dict(rate=rate, backend=laser.backend, poses=len(plan.kinds),
+                program=runner.program.duration,
                 sim=st.simulated_duration, wall=wall, frames=st.frames, points=st.points,
                 state=st.state, unreachable=len(st.unreachable), collisions=len(st.collisions),
                 tracked=st.tracked_fraction, speed=len(st.joint_speed_violations),
@@ -95,26 +98,36 @@ def main(argv: Optional[List[str]] = None) -> None:
     ap.add_argument('--tracker-stride', type=int, default=3,
                     help='tracker line-of-sight test every N frames (as the node default)')
     ap.add_argument('--profile', action='store_true', help='print a cProfile summary')
+    ap.add_argument('--backends', nargs='+', default=['native', 'embreex'],
+                    choices=['native', 'embreex'],
+                    help='laser backends, each run at every rate (side by side)')
     args = ap.parse_args(argv)
     rows = [run(r, args.max_sim_time, args.surfaces, args.positioner, args.tracker_stride,
-                args.profile) for r in args.rates]
+                args.profile, b) for r in args.rates for b in args.backends]
     print(f'positioner {args.positioner}, tracker stride {args.tracker_stride}, '
           'no recording')
-    print(f"{'points/s':>9} {'poses':>5} {'program s':>9} {'sim s':>8} {'wall s':>8} "
+    print(f"{'points/s':>9} {'laser':>7} {'poses':>5} {'program s':>9} {'sim s':>8} {'wall s':>8} "
           f"{'sim/wall':>8} {'frames/s':>8} {'points':>10} {'tracked':>7} {'unreach':>7} "
           f"{'skipped':>7} {'collis':>6} {'jspeed':>6} state")
     for r in rows:
-        print(f"{r['rate']:9.0f} {r['poses']:5d} {r['program']:9.1f} {r['sim']:8.1f} "
+        print(f"{r['rate']:9.0f} {r['backend']:>7} {r['poses']:5d} {r['program']:9.1f} "
+              f"{r['sim']:8.1f} "
               f"{r['wall']:8.1f} {r['sim'] / max(r['wall'], 1e-9):8.2f} "
               f"{r['frames'] / max(r['wall'], 1e-9):8.0f} {r['points']:10d} "
               f"{r['tracked']:7.4f} {r['unreachable']:7d} {r['skipped']:7d} "
               f"{r['collisions']:6d} {r['speed']:6d} {r['state']}")
+    for rate in args.rates:
+        walls = {r['backend']: r['wall'] for r in rows if r['rate'] == rate}
+        if 'native' in walls and 'embreex' in walls:
+            print(f"{rate:.0f} points/s: the native laser kernel runs the session "
+                  f"{walls['embreex'] / walls['native']:.2f} times as fast as the embreex "
+                  "path")
     for r in rows:
         rings = ', '.join(f"{i} {r['surfaces'][i]} {100.0 * f:.2f}%"
                           for i, f in r['rings'].items())
-        print(f"{r['rate']:.0f} points/s, tracked per ring: {rings}")
+        print(f"{r['rate']:.0f} points/s ({r['backend']}), tracked per ring: {rings}")
         if r['message']:
-            print(f"{r['rate']:.0f} points/s: {r['message']}")
+            print(f"{r['rate']:.0f} points/s ({r['backend']}): {r['message']}")
 
 
 if __name__ == '__main__':

@@ -314,6 +314,9 @@ class ScannerSimNode(Node):
             layout = self._layout()
             world = SimWorld(layout, mesh)
             laser = LaserScanner(mesh, paper_scanner(), frame_rate=float(self._p('frame_rate')))
+            if laser.native_error:
+                self.get_logger().warning(
+                    f'laser on the slower numpy/embreex path: {laser.native_error}')
             tracker = TrackerModel(layout.tracker, min_targets=int(self._p('tracker.min_targets')),
                                    sigma_position=float(self._p('tracker.sigma_position')),
                                    sigma_orientation=float(self._p('tracker.sigma_orientation')))

@@ -601,8 +601,14 @@ class LaserScanner:
                 raise LaserError(f'phases must be finite, got {list(phases)}')
         rng = np.random.default_rng() if rng is None else rng
         self._frame_index += k_frames
-        ds, line, counts = self._sample_pattern(n, rng.random((k_frames, n)), ph)
-        total = ds.shape[0]
+        jitter = rng.random((k_frames, n))
+        R32 = R.astype(np.float32)
+        if self._native is not None:
+            dw, dz, tmax, line, frame_of_ray, counts = self._pattern_native(n, jitter, ph,
+                                                                            R32)
+        else:
+            ds, line, counts = self._sample_pattern(n, jitter, ph)
+        total = int(counts.sum())
         offs = np.zeros(k_frames + 1, dtype=np.intp)
         np.cumsum(counts, out=offs[1:])
         if total == 0:
@@ -612,17 +618,17 @@ class LaserScanner:
                               RejectCounts(miss=int(c))) for c in counts]
         eps = rng.standard_normal(total, dtype=np.float32) \
             if noise and self.accuracy > 0 else None
-        # rays in the workpiece frame: one (N, 3) @ (3, 3) product per frame, in place
-        R32 = R.astype(np.float32)
-        dw = np.empty((total, 3), dtype=np.float32)
-        for k in range(k_frames):
-            if counts[k]:
-                np.matmul(ds[offs[k]:offs[k + 1]], R32[k].T, out=dw[offs[k]:offs[k + 1]])
+        if self._native is None:
+            # rays in the workpiece frame: one (N, 3) @ (3, 3) product per frame, in place
+            dw = np.empty((total, 3), dtype=np.float32)
+            for k in range(k_frames):
+                if counts[k]:
+                    np.matmul(ds[offs[k]:offs[k + 1]], R32[k].T, out=dw[offs[k]:offs[k + 1]])
+            dz = ds[:, 2]
+            # primary rays end at the far end of the depth band (Embree overwrites hits)
+            tmax = np.divide(np.float32(self.standoff_max), dz)
+            frame_of_ray = np.repeat(np.arange(k_frames, dtype=np.intp), counts)
         origins = T[:, :3, 3]
-        dz = ds[:, 2]
-        # primary rays end at the far end of the depth band (Embree overwrites with hits)
-        tmax = np.divide(np.float32(self.standoff_max), dz)
-        frame_of_ray = np.repeat(np.arange(k_frames, dtype=np.intp), counts)
         cams = (np.einsum('kij,cj->cki', R, self.cameras_s)
                 + origins[None, :, :]).astype(np.float32)             # (2, K, 3)
         if self._native is not None:
@@ -648,6 +654,26 @@ class LaserScanner:
                                     normals=nrm[a:b] if with_normals else None,
                                     ray_count=nk, hit_count=nk - rej.miss, rejects=rej))
         return frames
+
+    def _pattern_native(self, n: int, jitter: np.ndarray, phases: np.ndarray,
+                        R32: np.ndarray) -> Tuple[np.ndarray, ...]:
+        """Sample the pattern of ``K`` frames in the native kernel (as :meth:`_sample_pattern`).
+
+        :returns: ``(R, 3)`` workpiece-frame directions, ``(R,)`` viewing-axis components
+            ``dz`` and primary ``tfar`` (float32), ``(R,)`` uint16 lines, ``(R,)`` int32
+            frame of each ray and ``(K,)`` ray counts.
+        """
+        s_lo, length, pu, pv, eu, ev = self._line_table(phases)
+        total = length.sum(axis=1)
+        ok = total > 0.0
+        counts = np.where(ok, n, 0)
+        idx = np.flatnonzero(ok).astype(np.int32)
+        cum = np.cumsum(length[ok], axis=1)
+        off = s_lo[ok] - (cum - length[ok])
+        dw, dz, tmax, line, frame = self._native.pattern(
+            n, jitter[ok], cum, off, pu[ok], pv[ok], total[ok] / n, eu, ev, self._tan_u,
+            self._tan_v, R32[ok], idx, self.standoff_max, self.n_threads)
+        return dw, dz, tmax, line, frame, counts
 
     def _scan_native(self, dw: np.ndarray, origins: np.ndarray, frame_of_ray: np.ndarray,
                      tmax: np.ndarray, dz: np.ndarray,

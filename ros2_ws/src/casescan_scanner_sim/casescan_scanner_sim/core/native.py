@@ -40,7 +40,7 @@ import numpy as np
 from casescan_scanner_sim.errors import NativeError
 
 #: ABI version the loader expects from ``cs_abi_version()`` (bump with the C file).
-ABI_VERSION = 1
+ABI_VERSION = 2
 #: Compiler flags; no fast-math and no FMA contraction: float32 results equal numpy's.
 CFLAGS = ('-O2', '-fPIC', '-shared', '-std=c99', '-D_POSIX_C_SOURCE=200809L',
           '-ffp-contract=off', '-fno-fast-math')
@@ -153,6 +153,9 @@ def _declare(lib: ctypes.CDLL) -> None:
         'cs_scene_commit': (_int, [_vp, _vp]),
         'cs_intersect': (None, [_vp, _long, _vp, _vp, _vp, _vp, _vp, _vp, _int]),
         'cs_occluded': (None, [_vp, _long, _vp, _vp, _vp, ctypes.c_float, _vp, _int]),
+        'cs_pattern': (_int, [_long, _long, _long, _vp, _vp, _vp, _vp, _vp, _vp, _vp, _vp,
+                               ctypes.c_double, ctypes.c_double, _vp, _vp, ctypes.c_float,
+                               _vp, _vp, _vp, _vp, _vp, _int]),
         'cs_scan': (_long, [_vp, ctypes.POINTER(ScanParams), _long, _long, _vp, _vp, _vp,
                             _vp, _vp, _vp, _vp, _vp, _vp, _vp, _vp, _int]),
     }
@@ -307,6 +310,53 @@ class NativeScene:
             self._lib.cs_occluded(self._scene, n, o.ctypes.data, d.ctypes.data,
                                   t.ctypes.data, 0.0, out.ctypes.data, int(n_threads))
         return out.view(np.bool_)
+
+    def pattern(self, n: int, jitter: np.ndarray, cum: np.ndarray, off: np.ndarray,
+                pu: np.ndarray, pv: np.ndarray, step: np.ndarray, eu: np.ndarray,
+                ev: np.ndarray, tan_u: float, tan_v: float, rot: np.ndarray,
+                frame_index: np.ndarray, standoff_max: float, n_threads: int = 1
+                ) -> Tuple[np.ndarray, ...]:
+        """Rays of ``K`` frames on their laser lines (``LaserScanner._sample_pattern``).
+
+        :param n: rays per frame; ``jitter`` ``(K, n)`` uniform numbers in ``[0, 1)``.
+        :param cum: ``(K, L)`` cumulative clipped line lengths; ``off`` ``(K, L)`` start
+            offsets ``s_lo - (cum - length)``; ``pu``, ``pv`` ``(K, L)`` line points at
+            ``s = 0``; ``step`` ``(K,)`` arc length per ray; ``eu``, ``ev`` ``(L,)`` line
+            directions (normalised image plane).
+        :param tan_u: ``tan(fan_angle / 2)``; ``tan_v`` ``tan(sector_angle / 2)``.
+        :param rot: ``(K, 3, 3)`` float32 scanner-to-workpiece rotations.
+        :param frame_index: ``(K,)`` frame number written for the rays of each frame.
+        :param standoff_max: far end of the depth band (m): ``tmax = standoff_max / dz``.
+        :returns: ``(K n, 3)`` unit workpiece-frame directions, ``(K n,)`` ``dz`` and
+            ``tmax`` (float32), ``(K n,)`` uint16 lines and int32 frame numbers.
+        """
+        self._check()
+        k, n_lines = np.shape(cum)
+        total = k * int(n)
+        f64 = [np.ascontiguousarray(a, np.float64) for a in (jitter, cum, off, pu, pv)]
+        shapes = [(k, n), (k, n_lines), (k, n_lines), (k, n_lines), (k, n_lines)]
+        if any(a.shape != sh for a, sh in zip(f64, shapes)):
+            raise NativeError('pattern tables have inconsistent shapes')
+        st, eu_, ev_ = (np.ascontiguousarray(a, np.float64) for a in (step, eu, ev))
+        if st.shape != (k,) or eu_.shape != (n_lines,) or ev_.shape != (n_lines,):
+            raise NativeError('pattern step/line directions have inconsistent shapes')
+        r = _f32(rot, (k, 3, 3), 'rot')
+        fi = np.ascontiguousarray(frame_index, np.int32)
+        dw = np.empty((total, 3), np.float32)
+        dz = np.empty(total, np.float32)
+        tmax = np.empty(total, np.float32)
+        line = np.empty(total, np.uint16)
+        frame = np.empty(total, np.int32)
+        ret = self._lib.cs_pattern(k, int(n), n_lines, *(a.ctypes.data for a in f64),
+                                   st.ctypes.data, eu_.ctypes.data, ev_.ctypes.data,
+                                   float(tan_u), float(tan_v), r.ctypes.data, fi.ctypes.data,
+                                   float(standoff_max), dw.ctypes.data, dz.ctypes.data,
+                                   tmax.ctypes.data, line.ctypes.data, frame.ctypes.data,
+                                   int(n_threads))
+        if ret != 0:
+            raise NativeError(f'native pattern failed for {k} frames x {n} rays, '
+                              f'{n_lines} lines')
+        return dw, dz, tmax, line, frame
 
     def scan(self, params: ScanParams, directions: np.ndarray, origins: np.ndarray,
              frame: np.ndarray, tmax: np.ndarray, dz: np.ndarray,

@@ -82,7 +82,7 @@ void rtcOccluded1(RTCScene scene, RTCRay *ray, RTCArguments *args);
 
 /* ------------------------------------------------------------- version */
 /* Bumped whenever a signature or a struct below changes (checked by native.py). */
-int cs_abi_version(void) { return 1; }
+int cs_abi_version(void) { return 2; }
 
 /* ------------------------------------------------------------- scenes */
 void *cs_device_new(void) { return rtcNewDevice("verbose=0"); }
@@ -235,6 +235,87 @@ void cs_occluded(void *scene, long n, const float *org, const float *dir, const 
         jobs[k] = j;
     }
     run_jobs(occluded_worker, jobs, sizeof(RawJob), nt);
+}
+
+/* ------------------------------------------------------------- laser pattern */
+/*
+ * Rays of K frames on the laser lines (laser.py LaserScanner._sample_pattern, same
+ * double-precision operations in the same order): ray j of frame k has the stratified
+ * key j + jitter[k, j] in [0, n) and lies on the first line l whose cumulative length
+ * cum[k, l] / step[k] is not below its key (the last line takes the rest), at arc
+ * position key * step[k] + off[k, l] along that line.
+ */
+typedef struct {
+    long k0, k1, n, n_lines;
+    const double *jitter, *cum, *off, *pu, *pv, *step, *eu, *ev;
+    double tan_u, tan_v;
+    const float *rot;          /* (K, 3, 3) scanner -> workpiece rotation, float32 */
+    const int32_t *frame_index;
+    float standoff_max;
+    float *dir, *dz, *tmax;
+    uint16_t *line;
+    int32_t *frame;
+} PatternJob;
+
+static void *pattern_worker(void *arg) {
+    PatternJob *j = arg;
+    const long n = j->n, nl = j->n_lines;
+    for (long k = j->k0; k < j->k1; k++) {
+        const double f0 = (double)k * (double)n;
+        const double step = j->step[k];
+        const float *R = j->rot + 9 * k;
+        long l = 0;
+        for (long r = 0; r < n; r++) {
+            long i = k * n + r;
+            double key = (double)r + j->jitter[i];
+            while (l < nl - 1 && !(key + f0 <= j->cum[k * nl + l] / step + f0)) l++;
+            double sp = key * step + j->off[k * nl + l];
+            double u = j->pu[k * nl + l] + sp * j->eu[l];
+            double v = j->pv[k * nl + l] + sp * j->ev[l];
+            u = u < -1.0 ? -1.0 : (u > 1.0 ? 1.0 : u);
+            v = v < -1.0 ? -1.0 : (v > 1.0 ? 1.0 : v);
+            u *= j->tan_u;
+            v *= j->tan_v;
+            double inv = u * u;
+            inv += v * v;
+            inv += 1.0;
+            inv = 1.0 / sqrt(inv);
+            float s0 = (float)(u * inv), s1 = (float)(v * inv), s2 = (float)inv;
+            for (int a = 0; a < 3; a++) {
+                float w = s0 * R[3 * a];
+                w += s1 * R[3 * a + 1];
+                w += s2 * R[3 * a + 2];
+                j->dir[3 * i + a] = w;
+            }
+            j->dz[i] = s2;
+            j->tmax[i] = j->standoff_max / s2;
+            j->line[i] = (uint16_t)l;
+            j->frame[i] = j->frame_index[k];
+        }
+    }
+    return NULL;
+}
+
+/* Sample n rays on the n_lines lines of each of K frames (arrays as in PatternJob, K x L
+ * tables row-major) and turn them into workpiece-frame rays. Returns 0, -1 on bad input. */
+int cs_pattern(long n_frames, long n, long n_lines, const double *jitter, const double *cum,
+               const double *off, const double *pu, const double *pv, const double *step,
+               const double *eu, const double *ev, double tan_u, double tan_v,
+               const float *rot, const int32_t *frame_index, float standoff_max, float *dir,
+               float *dz, float *tmax, uint16_t *line, int32_t *frame, int n_threads) {
+    if (n_frames < 0 || n < 0 || n_lines < 1 || n_lines > 65536) return -1;
+    if (n_frames == 0 || n == 0) return 0;
+    PatternJob jobs[16];
+    int nt = clamp_threads(n_threads, n_frames * n, 4096);
+    if (nt > n_frames) nt = (int)n_frames;
+    for (int k = 0; k < nt; k++) {
+        PatternJob j = {n_frames * k / nt, n_frames * (k + 1) / nt, n, n_lines, jitter, cum,
+                        off, pu, pv, step, eu, ev, tan_u, tan_v, rot, frame_index,
+                        standoff_max, dir, dz, tmax, line, frame};
+        jobs[k] = j;
+    }
+    run_jobs(pattern_worker, jobs, sizeof(PatternJob), nt);
+    return 0;
 }
 
 /* ------------------------------------------------------------- laser frames */
