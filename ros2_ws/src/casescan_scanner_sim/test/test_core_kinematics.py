@@ -226,6 +226,31 @@ def test_inverse_nearest_is_continuous(kin):
             assert r.branch == branch[i]
 
 
+def test_follow_equals_the_per_frame_numpy_choice(kin):
+    # a continuous joint path with j4/j6 crossing +-pi (so the wraps matter), one frame
+    # without any solution, and a start that is not on the path
+    t = np.linspace(0.0, 1.0, 300)[:, None]
+    q_path = np.array([0.3, 0.2, -0.1, 2.5, 0.8, 2.0]) \
+        + t * np.array([0.6, 0.3, 0.4, 1.8, -0.3, 2.6])
+    q_all, valid, _ = kin.classify(kin.forward(q_path))
+    valid = valid.copy()
+    valid[120] = False
+    start = q_path[0] + 0.02
+    got, ok = kin.follow(q_all, valid, start)
+    prev = start
+    lo, hi = kin.limits[:, 0], kin.limits[:, 1]
+    for k in range(len(q_path)):
+        assert ok[k] == bool(valid[k].any())
+        if valid[k].any():
+            cand = kin._nearest_wrap(q_all[k], prev)
+            b = int(np.argmin(np.where(valid[k], kin.distance(cand, prev), np.inf)))
+            prev = np.clip(cand[b], lo, hi)
+        assert np.array_equal(got[k], prev)
+    # it tracks the path across the wraps (j6 ends above pi)
+    np.testing.assert_allclose(got[ok], q_path[ok], atol=1e-8)
+    assert got[-1, 5] > math.pi
+
+
 def test_failure_reasons(kin):
     far = np.eye(4)
     far[:3, 3] = (4.0, 0.0, 1.0)

@@ -642,23 +642,13 @@ class ScanExecutor:
         k_frames = len(batch)
         q_all, valid, reason = kin.classify(self._targets(batch.pose, batch.yaw))
         assert self._q is not None
-        prev = self._q
-        q = np.empty((k_frames, 6))
-        ok = np.ones(k_frames, dtype=bool)
-        lo, hi = kin.limits[:, 0], kin.limits[:, 1]
-        for k in range(k_frames):
-            if valid[k].any():
-                cand = kin._nearest_wrap(q_all[k], prev)
-                b = int(np.argmin(np.where(valid[k], kin.distance(cand, prev), np.inf)))
-                prev = np.clip(cand[b], lo, hi)
-            else:
-                ok[k] = False
-                self.stats.ik_failures += 1
-                key = (int(batch.pose_index[k]), str(reason[k]) or 'no inverse kinematics '
-                       'solution')
-                if key not in self.stats.unreachable:
-                    self.stats.unreachable.append(key)
-            q[k] = prev
+        q, ok = kin.follow(q_all, valid, self._q)
+        for k in np.flatnonzero(~ok):
+            self.stats.ik_failures += 1
+            key = (int(batch.pose_index[k]), str(reason[k]) or 'no inverse kinematics '
+                   'solution')
+            if key not in self.stats.unreachable:
+                self.stats.unreachable.append(key)
         # joint speeds between consecutive frames (the first frame of the run has none)
         q_prev = np.vstack([self._q[None], q])
         speed = np.abs(np.diff(q_prev, axis=0)) / dt

@@ -369,6 +369,59 @@ class OPWKinematics:
             rows += variants
         return np.clip(np.array(rows), self.limits[:, 0], self.limits[:, 1])
 
+    def follow(self, q_all: np.ndarray, valid: np.ndarray, q_start: np.ndarray
+               ) -> Tuple[np.ndarray, np.ndarray]:
+        """Joint path through ``K`` frames, each the solution nearest the previous one.
+
+        Frame ``k`` takes, among its valid solutions shifted by :meth:`_nearest_wrap`
+        toward the previous frame's joints, the one at the smallest :meth:`distance`
+        (the first on a tie), clipped to the limits; a frame without a valid solution
+        keeps the previous joints. The same arithmetic as those numpy methods, in a
+        scalar loop: per frame it costs microseconds instead of a dozen numpy calls.
+
+        :param q_all: ``(K, S, 6)`` solutions per frame (rad), e.g. from :meth:`classify`.
+        :param valid: ``(K, S)`` bool, which solutions are usable.
+        :param q_start: ``(6,)`` joints before the first frame (rad).
+        :returns: ``(K, 6)`` joints (rad) and ``(K,)`` bool, whether the frame had a valid
+            solution.
+        """
+        lo = (self.limits[:, 0] - LIMIT_TOLERANCE).tolist()
+        hi = (self.limits[:, 1] + LIMIT_TOLERANCE).tolist()
+        clip_lo, clip_hi = self.limits[:, 0].tolist(), self.limits[:, 1].tolist()
+        wrap = [int(j) for j in np.nonzero(self._max_wrap >= 1)[0]]
+        w = self.weights.tolist()
+        sols = np.asarray(q_all, dtype=float).tolist()
+        usable = np.asarray(valid, dtype=bool).tolist()
+        prev = [float(x) for x in q_start]
+        out = np.empty((len(sols), 6))
+        ok = np.zeros(len(sols), dtype=bool)
+        for k, (frame, use) in enumerate(zip(sols, usable)):
+            best, best_d = None, math.inf
+            for cand, u in zip(frame, use):
+                if not u:
+                    continue
+                cand = list(cand)
+                for j in wrap:
+                    base = cand[j]
+                    c = base + _TWO_PI * round((prev[j] - base) / _TWO_PI)
+                    if c > hi[j]:
+                        c = c - _TWO_PI
+                    if c < lo[j]:
+                        c = c + _TWO_PI
+                    cand[j] = c if lo[j] <= c <= hi[j] else base
+                acc = 0.0
+                for i in range(6):
+                    d = cand[i] - prev[i]
+                    acc += w[i] * d * d
+                dist = math.sqrt(acc)
+                if dist < best_d:
+                    best, best_d = cand, dist
+            if best is not None:
+                prev = [min(max(x, a), b) for x, a, b in zip(best, clip_lo, clip_hi)]
+                ok[k] = True
+            out[k] = prev
+        return out, ok
+
     def distance(self, q_a: np.ndarray, q_b: np.ndarray) -> np.ndarray:
         """Weighted joint distance ``sqrt(sum(w * (q_a - q_b)^2))``.
 

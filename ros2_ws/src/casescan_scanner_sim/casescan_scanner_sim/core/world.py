@@ -427,10 +427,11 @@ class SimWorld:
         if not math.isfinite(float(yaw)):
             raise WorldError(f'positioner yaw must be finite, got {yaw!r}')
         p = self.client
-        for name, T in (('casing', self.layout.world_from_workpiece(yaw)),
-                        ('turntable', self.layout.turntable_top(yaw))):
-            pos, quat = tf.pose_from_matrix(T)
-            p.resetBasePositionAndOrientation(self._ids[name], pos.tolist(), quat.tolist())
+        T = np.stack([self.layout.world_from_workpiece(yaw), self.layout.turntable_top(yaw)])
+        quats = tf.quat_from_matrix(T[:, :3, :3])        # one batched conversion
+        for name, Tk, quat in zip(('casing', 'turntable'), T, quats):
+            p.resetBasePositionAndOrientation(self._ids[name], Tk[:3, 3].tolist(),
+                                              quat.tolist())
         self._yaw = float(yaw)
 
     def world_from_workpiece(self) -> np.ndarray:
