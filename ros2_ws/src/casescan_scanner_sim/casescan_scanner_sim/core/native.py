@@ -154,8 +154,8 @@ def _declare(lib: ctypes.CDLL) -> None:
         'cs_intersect': (None, [_vp, _long, _vp, _vp, _vp, _vp, _vp, _vp, _int]),
         'cs_occluded': (None, [_vp, _long, _vp, _vp, _vp, ctypes.c_float, _vp, _int]),
         'cs_pattern': (_int, [_long, _long, _long, _vp, _vp, _vp, _vp, _vp, _vp, _vp, _vp,
-                               ctypes.c_double, ctypes.c_double, _vp, _vp, ctypes.c_float,
-                               _vp, _vp, _vp, _vp, _vp, _int]),
+                              ctypes.c_double, ctypes.c_double, _vp, _vp, ctypes.c_float,
+                              _vp, _vp, _vp, _vp, _vp, _int]),
         'cs_scan': (_long, [_vp, ctypes.POINTER(ScanParams), _long, _long, _vp, _vp, _vp,
                             _vp, _vp, _vp, _vp, _vp, _vp, _vp, _vp, _int]),
     }
