@@ -230,6 +230,8 @@ class RecorderNode(Node):
             'queue_depth': self._queue.qsize(), 'queue_bytes': self._queued_bytes,
             'max_queue_depth': self.max_queue_depth, 'max_queue_bytes': self.max_queued_bytes,
             'bytes_written': self.writer.bytes_written, 'flushes': self.writer.flushes,
+            'publishers': {spec.name: sub.get_publisher_count()
+                           for spec, sub in zip(self.specs, self._subs)},
             'rss_mb': _rss_mb()}
 
     def _publish_status(self) -> None:

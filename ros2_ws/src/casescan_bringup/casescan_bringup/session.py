@@ -505,10 +505,16 @@ class Session:
         """Start the simulator again (same command line, a new log) and wait until it is up.
 
         Its node name may linger in the graph after the death, so "up" is the first
-        ``sim/status`` message received after the restart.
+        ``sim/status`` message received after the restart. Then it waits (bounded by
+        ``session.startup_timeout``; a warning, not an error) until the recorder's
+        ``points`` subscription has matched the new simulator, i.e. its publisher count
+        (``recorder/status``) rose above the lowest value seen since the death (the dead
+        simulator's publisher lingers until its DDS lease runs out): a cloud published
+        before that match would reach other subscribers but not the bag.
         """
         index = next(i for i, c in enumerate(self.children) if c.label == 'sim')
         old = self.children[index]
+        lowest = [self._points_publishers()]
         old.stop(1.0)
         log = old.log.with_name(f'sim.restart{len(self.runs)}.log')
         since = time.time()
@@ -518,6 +524,27 @@ class Session:
         self._spin_until(lambda: self._sim_status_wall > since,
                          float(self.s['startup_timeout']), 'waiting for the restarted simulator')
         self.say(f'simulator restarted (pid {self.children[index].proc.pid}, log {log})')
+
+        def recorder_matched() -> bool:
+            count = self._points_publishers()
+            if count is None or lowest[0] is None:
+                lowest[0] = count
+                return count is None and time.time() - since > 2.0   # no counts reported
+            lowest[0] = min(lowest[0], count)
+            return count > lowest[0]
+        try:
+            self._spin_until(recorder_matched, float(self.s['startup_timeout']),
+                             'waiting for the recorder to match the restarted simulator')
+        except SessionError as exc:
+            if self.interrupted or not str(exc).startswith('timed out'):
+                raise
+            self.say(f'warning: {exc}; resuming anyway')
+
+    def _points_publishers(self) -> Optional[int]:
+        """Publishers the recorder's ``points`` subscription is matched with, if reported."""
+        pubs = self.recorder_status.get('publishers') or {}
+        counts = [int(v) for k, v in pubs.items() if k.rstrip('/').split('/')[-1] == 'points']
+        return counts[0] if counts else None
 
     def recover_io(self) -> None:
         """Reset the I/O fault latched while the simulator was gone and arm again (bounded)."""

@@ -88,6 +88,8 @@ def test_recorder_records_everything_and_closes_on_sigterm(launch_node, ros_node
     status: list = []
     sent = publish_session(ros_node, status)
     assert ros_node.spin_until(lambda: received_all(status, sent), 15), status[-1:]
+    # the status tells who publishes to each recorded topic (this test node, once)
+    assert status[-1]['publishers'][f'{NS}/points'] == 1
     assert proc.stop(signal.SIGTERM, 15) == 0, proc.output()
     assert 'Traceback' not in proc.output()
     decoded = read_bag(bag)

@@ -668,6 +668,10 @@ class LaserScanner:
         ok = total > 0.0
         counts = np.where(ok, n, 0)
         idx = np.flatnonzero(ok).astype(np.int32)
+        if n == 0 or idx.size == 0:
+            return (np.zeros((0, 3), np.float32), np.zeros(0, np.float32),
+                    np.zeros(0, np.float32), np.zeros(0, np.uint16), np.zeros(0, np.int32),
+                    counts)
         cum = np.cumsum(length[ok], axis=1)
         off = s_lo[ok] - (cum - length[ok])
         dw, dz, tmax, line, frame = self._native.pattern(
