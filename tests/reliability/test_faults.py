@@ -61,7 +61,10 @@ class FaultRun:
         self.nodes.start('recorder', 'recorder', namespace=ns,
                          params={'bag_path': str(bag), 'status_period': 0.2,
                                  'flush_period': 0.2})
-        self.nodes.start('io', 'io', namespace=ns, params=dict(io_params or {}))
+        # the simulated controller's heartbeat shares a loaded 2-core machine with the
+        # simulator (stalls up to about 1 s seen, see io.yaml): the session's 5 s watchdog
+        self.nodes.start('io', 'io', namespace=ns,
+                         params={'heartbeat_timeout': 5.0, **(io_params or {})})
         self.nodes.start('sim', 'sim', namespace=ns,
                          params={'trigger_source': 'io', 'time_scale': 1.0,
                                  'point_rate': 20000.0, 'seed': 3,

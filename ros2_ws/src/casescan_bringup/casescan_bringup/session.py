@@ -541,7 +541,7 @@ class Session:
             self.say(f'warning: {exc}; resuming anyway')
 
     def _points_publishers(self) -> Optional[int]:
-        """Publishers the recorder's ``points`` subscription is matched with, if reported."""
+        """Return how many publishers the recorder's ``points`` subscription matched (or None)."""
         pubs = self.recorder_status.get('publishers') or {}
         counts = [int(v) for k, v in pubs.items() if k.rstrip('/').split('/')[-1] == 'points']
         return counts[0] if counts else None

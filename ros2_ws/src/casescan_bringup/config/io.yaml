@@ -5,8 +5,10 @@
   ros__parameters:
     switching_latency: 0.005      # s, commanded output change -> output change
     debounce: 0.002               # s, an input must hold a new level this long
-    heartbeat_timeout: 2.0        # s, watchdog on io/robot/heartbeat (simulated cell on a shared
-                                  # 2-core machine; a real controller link: 0.5 s or less)
+    heartbeat_timeout: 5.0        # s, watchdog on io/robot/heartbeat. Simulated cell on a shared
+                                  # 2-core machine: the simulator process can stall its heartbeat
+                                  # for up to about 1 s (logged as 'robot heartbeat delayed');
+                                  # a real controller link: 0.5 s or less
     require_heartbeat: true       # false: watchdog off (simulator without heartbeat)
     tracking_grace: 0.2           # s, tracking may be lost this long while acquiring
     tracking_loss_mode: pause     # pause | fault (after tracking_grace)

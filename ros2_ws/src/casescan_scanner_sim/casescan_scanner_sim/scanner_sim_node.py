@@ -65,6 +65,10 @@ class ScannerSimNode(Node):
         self._declare_parameters()
         self._lock = threading.Lock()
         self._pub_lock = threading.Lock()
+        # the heartbeat has its own lock: a publish of a large cloud that waits for a slow
+        # reader must never hold up the robot heartbeat (a real controller's heartbeat does
+        # not depend on the scanner's data link either)
+        self._hb_lock = threading.Lock()
         self._stop = threading.Event()
         self._busy = False
         self._latest_plan: Optional[Any] = None
@@ -443,9 +447,14 @@ class ScannerSimNode(Node):
             catches up after a slow frame); None = toggle (idle, rate-limited to 100 Hz wall).
         """
         now = time.monotonic()
-        with self._pub_lock:
+        with self._hb_lock:
             if bit is None and now - self._hb_wall < 0.01:
                 return
+            gap = now - self._hb_wall
+            if self._busy and self._hb_wall > 0.0 and gap > 1.0:
+                self.get_logger().warning(
+                    f'robot heartbeat delayed: {gap:.2f} s since the last one (simulation loop '
+                    f'last progressed {now - self._loop_wall:.2f} s ago)')
             self._hb_wall = now
             self._hb_bit = (not self._hb_bit) if bit is None else bit
             self._publish(self._pub_hb, Bool(data=self._hb_bit))

@@ -139,6 +139,16 @@ static void set_ray(RTCRay *r, float ox, float oy, float oz, float dx, float dy,
     r->tfar = tfar; r->mask = 0xffffffffu; r->id = 0; r->flags = 0;
 }
 
+/* Closest hit of one ray from o along d within tfar (rh holds the answer). */
+static void closest_hit(RTCScene scene, const float o[3], const float d[3], float tfar,
+                        RTCRayHit *rh, RTCArguments *args) {
+    set_ray(&rh->ray, o[0], o[1], o[2], d[0], d[1], d[2], tfar);
+    rh->hit.geomID = RTC_INVALID_ID;
+    rh->hit.primID = RTC_INVALID_ID;
+    rh->hit.instID[0] = RTC_INVALID_ID;
+    rtcIntersect1(scene, rh, args);
+}
+
 /* ------------------------------------------------------------- threads */
 typedef void *(*worker_fn)(void *);
 
@@ -181,12 +191,7 @@ static void *intersect_worker(void *p) {
     init_args(&args);
     RTCRayHit rh;
     for (long i = j->a; i < j->b; i++) {
-        const float *o = j->org + 3 * i, *d = j->dir + 3 * i;
-        set_ray(&rh.ray, o[0], o[1], o[2], d[0], d[1], d[2], j->tfar[i]);
-        rh.hit.geomID = RTC_INVALID_ID;
-        rh.hit.primID = RTC_INVALID_ID;
-        rh.hit.instID[0] = RTC_INVALID_ID;
-        rtcIntersect1(j->scene, &rh, &args);
+        closest_hit(j->scene, j->org + 3 * i, j->dir + 3 * i, j->tfar[i], &rh, &args);
         j->tfar[i] = rh.ray.tfar;
         j->geom[i] = rh.hit.geomID == RTC_INVALID_ID ? -1 : (int32_t)rh.hit.geomID;
         j->prim[i] = rh.hit.geomID == RTC_INVALID_ID ? -1 : (int32_t)rh.hit.primID;
@@ -370,11 +375,7 @@ static void *scan_worker(void *arg) {
     for (long i = j->a; i < j->b; i++) {
         const float *d = j->dir + 3 * i;
         const float *o = j->origin + 3 * (long)j->frame[i];
-        set_ray(&rh.ray, o[0], o[1], o[2], d[0], d[1], d[2], j->tmax[i]);
-        rh.hit.geomID = RTC_INVALID_ID;
-        rh.hit.primID = RTC_INVALID_ID;
-        rh.hit.instID[0] = RTC_INVALID_ID;
-        rtcIntersect1(j->scene, &rh, &args);
+        closest_hit(j->scene, o, d, j->tmax[i], &rh, &args);
         int hit = rh.hit.geomID != RTC_INVALID_ID;
         int ok = p->measure_occluders ? hit : (hit && rh.hit.geomID == 0);
         float gx = rh.hit.Ng_x, gy = rh.hit.Ng_y, gz = rh.hit.Ng_z;
