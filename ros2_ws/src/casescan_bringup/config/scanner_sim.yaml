@@ -11,7 +11,8 @@
     trigger_wait: 0.5            # io mode, faster than real time: hold sim time at a scan move's start until the trigger rises (s, wall)
     frame_rate: 60.0             # Hz (the tracker's rate)
     point_rate: 60000.0          # measurements/s (the scanner can do 480000)
-    points_qos_depth: 50         # reliable, keep-last
+    points_qos_depth: 1000       # reliable, keep-last: a reader that falls this many clouds
+                                 # behind loses the oldest (the simulator outruns real time)
     noise: true
     collision_margin: 0.005      # m
     collision_stride: 6          # frames between collision checks (and every segment end)

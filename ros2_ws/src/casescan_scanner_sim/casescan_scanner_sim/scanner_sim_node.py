@@ -166,7 +166,7 @@ class ScannerSimNode(Node):
               '(the plan trigger flags, standalone runs)')
         fl('frame_rate', 60.0, 1.0, 1000.0, 'simulation frames per second, Hz')
         fl('point_rate', 60000.0, 1.0, MAX_POINT_RATE, 'scanner measurements per second')
-        it('points_qos_depth', 50, 1, 10000, 'keep-last depth of the points topic (reliable)')
+        it('points_qos_depth', 1000, 1, 10000, 'keep-last depth of the points topic (reliable)')
         other('noise', True, 'add scanner and tracker noise')
         other('positioner.mode', 'follow', "plans without positioner_yaw: 'follow' (the "
               'turntable presents every scan move to the robot, turning during adjustments, '
