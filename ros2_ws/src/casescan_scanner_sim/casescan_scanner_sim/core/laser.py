@@ -601,13 +601,9 @@ class LaserScanner:
                 raise LaserError(f'phases must be finite, got {list(phases)}')
         rng = np.random.default_rng() if rng is None else rng
         self._frame_index += k_frames
-        jitter = rng.random((k_frames, n))
-        R32 = R.astype(np.float32)
-        if self._native is not None:
-            dw, dz, tmax, line, frame_of_ray, counts = self._pattern_native(n, jitter, ph,
-                                                                            R32)
-        else:
-            ds, line, counts = self._sample_pattern(n, jitter, ph)
+        sample = self._pattern_native if self._native is not None else self._pattern_numpy
+        dw, dz, tmax, line, frame_of_ray, counts = sample(n, rng.random((k_frames, n)), ph,
+                                                          R.astype(np.float32))
         total = int(counts.sum())
         offs = np.zeros(k_frames + 1, dtype=np.intp)
         np.cumsum(counts, out=offs[1:])
@@ -618,16 +614,6 @@ class LaserScanner:
                               RejectCounts(miss=int(c))) for c in counts]
         eps = rng.standard_normal(total, dtype=np.float32) \
             if noise and self.accuracy > 0 else None
-        if self._native is None:
-            # rays in the workpiece frame: one (N, 3) @ (3, 3) product per frame, in place
-            dw = np.empty((total, 3), dtype=np.float32)
-            for k in range(k_frames):
-                if counts[k]:
-                    np.matmul(ds[offs[k]:offs[k + 1]], R32[k].T, out=dw[offs[k]:offs[k + 1]])
-            dz = ds[:, 2]
-            # primary rays end at the far end of the depth band (Embree overwrites hits)
-            tmax = np.divide(np.float32(self.standoff_max), dz)
-            frame_of_ray = np.repeat(np.arange(k_frames, dtype=np.intp), counts)
         origins = T[:, :3, 3]
         cams = (np.einsum('kij,cj->cki', R, self.cameras_s)
                 + origins[None, :, :]).astype(np.float32)             # (2, K, 3)
@@ -655,14 +641,30 @@ class LaserScanner:
                                     ray_count=nk, hit_count=nk - rej.miss, rejects=rej))
         return frames
 
+    def _pattern_numpy(self, n: int, jitter: np.ndarray, phases: np.ndarray,
+                       R32: np.ndarray) -> Tuple[np.ndarray, ...]:
+        """Primary rays of ``K`` frames in numpy: :meth:`_sample_pattern`, then rotated.
+
+        :param R32: ``(K, 3, 3)`` float32 scanner-to-workpiece rotations.
+        :returns: ``(R, 3)`` workpiece-frame directions, ``(R,)`` viewing-axis components
+            ``dz`` and primary ``tfar`` (float32), ``(R,)`` uint16 lines, ``(R,)`` frame
+            of each ray and ``(K,)`` ray counts.
+        """
+        ds, line, counts = self._sample_pattern(n, jitter, phases)
+        offs = np.concatenate([[0], np.cumsum(counts)])
+        # rays in the workpiece frame: one (N, 3) @ (3, 3) product per frame, in place
+        dw = np.empty(ds.shape, dtype=np.float32)
+        for k in np.flatnonzero(counts):
+            np.matmul(ds[offs[k]:offs[k + 1]], R32[k].T, out=dw[offs[k]:offs[k + 1]])
+        dz = ds[:, 2]
+        # primary rays end at the far end of the depth band (Embree overwrites with hits)
+        tmax = np.divide(np.float32(self.standoff_max), dz)
+        frame_of_ray = np.repeat(np.arange(len(counts), dtype=np.intp), counts)
+        return dw, dz, tmax, line, frame_of_ray, counts
+
     def _pattern_native(self, n: int, jitter: np.ndarray, phases: np.ndarray,
                         R32: np.ndarray) -> Tuple[np.ndarray, ...]:
-        """Sample the pattern of ``K`` frames in the native kernel (as :meth:`_sample_pattern`).
-
-        :returns: ``(R, 3)`` workpiece-frame directions, ``(R,)`` viewing-axis components
-            ``dz`` and primary ``tfar`` (float32), ``(R,)`` uint16 lines, ``(R,)`` int32
-            frame of each ray and ``(K,)`` ray counts.
-        """
+        """Primary rays of ``K`` frames in the native kernel (as :meth:`_pattern_numpy`)."""
         s_lo, length, pu, pv, eu, ev = self._line_table(phases)
         total = length.sum(axis=1)
         ok = total > 0.0

@@ -273,10 +273,10 @@ class NativeScene:
             normal (both undefined on a miss).
         """
         self._check()
-        o = _f32(origins, np.shape(origins), 'origins')
-        n = o.shape[0] if o.ndim == 2 else -1
+        o = np.ascontiguousarray(origins, dtype=np.float32)
         if o.ndim != 2 or o.shape[1] != 3:
             raise NativeError(f'origins must be (N, 3), got {o.shape}')
+        n = o.shape[0]
         d = _f32(directions, (n, 3), 'directions')
         t = np.full(n, np.inf, np.float32) if tfar is None \
             else np.array(np.broadcast_to(np.asarray(tfar, np.float32), (n,)))
