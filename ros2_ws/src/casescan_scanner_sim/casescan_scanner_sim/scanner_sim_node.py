@@ -65,9 +65,9 @@ class ScannerSimNode(Node):
         self._declare_parameters()
         self._lock = threading.Lock()
         self._pub_lock = threading.Lock()
-        # the heartbeat has its own lock: a publish of a large cloud that waits for a slow
-        # reader must never hold up the robot heartbeat (a real controller's heartbeat does
-        # not depend on the scanner's data link either)
+        # the heartbeat state has its own lock, so the heartbeat thread never waits for the
+        # loop's publishing (a real controller's heartbeat does not depend on the scanner's
+        # data link either)
         self._hb_lock = threading.Lock()
         self._stop = threading.Event()
         self._busy = False
