@@ -23,10 +23,10 @@ import time
 from typing import Dict, List, Optional
 
 from casescan_planner.core.casing import paper_casing
+from casescan_planner.core.kinds import SCAN
 from casescan_planner.core.plan import paper_options, plan_scan
 from casescan_planner.core.scanner import paper_scanner
 from casescan_scanner_sim.core import executor as ex
-from casescan_scanner_sim.core import motion as mo
 from casescan_scanner_sim.core.cell import default_cell
 from casescan_scanner_sim.core.kinematics import OPWKinematics
 from casescan_scanner_sim.core.laser import LaserScanner
@@ -64,7 +64,7 @@ def run(rate: float, max_sim_time: float, surfaces: str, positioner: str,
     if prof is not None:
         prof.enable()
     for fr in runner.frames():
-        if fr.sample.kind == mo.KIND_SCAN and fr.sample.trigger and not fr.paused:
+        if fr.sample.kind == SCAN and fr.sample.trigger and not fr.paused:
             acc = ring_time.setdefault(fr.ring, [0, 0])
             acc[0] += 1
             acc[1] += int(fr.tracked)

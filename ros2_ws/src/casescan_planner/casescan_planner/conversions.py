@@ -17,12 +17,12 @@ from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from casescan_planner.core.casing import ConeCasing, MeshCasing, casing_from_parameters
-from casescan_planner.core.plan import (PlanOptions, Ring, ScanPlan, SCAN)
+from casescan_planner.core.kinds import (ADJUST, APPROACH, RETREAT, RISE, SCAN, SURFACES,
+                                         surface_code, surface_name)
+from casescan_planner.core.plan import PlanOptions, Ring, ScanPlan
 from casescan_planner.core.scanner import ScannerModel
 from casescan_planner.errors import PlannerError
 
-_SURFACE_CODE = {'outer': ScanRing.SURFACE_OUTER, 'inner': ScanRing.SURFACE_INNER}
-_SURFACE_NAME = {v: k for k, v in _SURFACE_CODE.items()}
 SCANNER_FIELDS = ('standoff', 'standoff_min', 'standoff_max', 'field_width', 'field_height',
                   'fan_angle', 'sector_angle', 'accuracy', 'point_rate')
 
@@ -127,7 +127,7 @@ def ring_to_msg(ring: Ring) -> ScanRing:
     """
     msg = ScanRing()
     msg.index = int(ring.index)
-    msg.surface = _SURFACE_CODE[ring.surface]
+    msg.surface = surface_code(ring.surface)
     msg.height = float(ring.height)
     msg.radius = float(ring.radius)
     msg.path_radius = float(ring.path_radius)
@@ -200,7 +200,7 @@ def plan_from_msg(msg: ScanPlanMsg) -> ScanPlan:
     rings: List[Ring] = []
     beta = casing.cone.cone_angle
     for r in msg.rings:
-        surface = _SURFACE_NAME.get(int(r.surface), 'outer')
+        surface = surface_name(int(r.surface))
         n_sides = max(int(r.postures), 1)
         sign = 1.0 if surface == 'outer' else -1.0
         # the ring's own standoff (plans may view rings from different distances)
@@ -219,7 +219,7 @@ def plan_from_msg(msg: ScanPlanMsg) -> ScanPlan:
     kinds = np.array(list(msg.segment_kinds), dtype=np.uint8)
     seg = np.concatenate([[0.0], np.linalg.norm(np.diff(pos, axis=0), axis=1)]) if n else \
         np.zeros(0)
-    transfer = float(seg[(kinds == 3) | (kinds == 4)].sum()) if n else 0.0
+    transfer = float(seg[(kinds == APPROACH) | (kinds == RETREAT)].sum()) if n else 0.0
     return ScanPlan(positions=pos, quaternions=quat, kinds=kinds,
                     trigger=np.array(list(msg.trigger), dtype=bool),
                     ring_index=np.array(list(msg.ring_index), dtype=np.int64),
@@ -314,7 +314,7 @@ def plan_markers(plan: ScanPlan, stamp: Optional[Time] = None, frame_id: str = '
     path.color = _color(0.1, 0.8, 0.2)
     path.points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in plan.positions]
     colors = {SCAN: _color(0.1, 0.8, 0.2)}
-    path.colors = [colors.get(int(k), _color(0.2, 0.4, 1.0) if int(k) in (1, 2)
+    path.colors = [colors.get(int(k), _color(0.2, 0.4, 1.0) if int(k) in (ADJUST, RISE)
                               else _color(0.6, 0.6, 0.6)) for k in plan.kinds]
     out.markers.append(path)
     for ring in plan.rings:
@@ -336,7 +336,7 @@ def plan_markers(plan: ScanPlan, stamp: Optional[Time] = None, frame_id: str = '
     outline.color = _color(0.8, 0.7, 0.3, 0.8)
     theta = np.linspace(0.0, 2.0 * math.pi, 73)
     pts: List[Point] = []
-    for surface in ('outer', 'inner'):
+    for surface in SURFACES:
         for z in (0.0, cone.height):
             r = float(cone.surface_radius(surface, z))
             for a, b in zip(theta[:-1], theta[1:]):

@@ -10,8 +10,8 @@ from casescan_planner.core.check import check_band, standoff_along_z
 from casescan_planner.core.export import poses_csv, poses_json, rapid_module, write_plan
 from casescan_planner.core.field import (gamma_eq10, max_deflection, min_boundary_distance,
                                          paper_field, standard_distance, fan_distances)
-from casescan_planner.core.plan import (ADJUST, APPROACH, METHODS, RETREAT, RISE, SCAN,
-                                        PlanOptions, paper_options, plan_scan,
+from casescan_planner.core.kinds import ADJUST, APPROACH, RETREAT, RISE, SCAN
+from casescan_planner.core.plan import (METHODS, PlanOptions, paper_options, plan_scan,
                                         register_method)
 from casescan_planner.core.rings import overlap_coefficient, ring_count, ring_layout
 from casescan_planner.core.scanner import ScannerModel, paper_scanner

@@ -37,5 +37,20 @@ class ExecutionError(SimError):
     """A scan plan cannot be executed (bad plan, start index, options, trigger source)."""
 
 
+class CoverageEstimateError(SimError):
+    """Bad input to the coverage estimate (empty mesh, bad step, unknown positioner mode)."""
+
+
+class LaserError(SimError, ValueError):
+    """Bad input to the laser scanner model (mesh, pose, pattern, backend or parameters).
+
+    Also a :class:`ValueError`, so generic callers can catch it too.
+    """
+
+
+class PointCloudError(SimError, ValueError):
+    """Arrays that do not fit the point cloud layout (shape or length mismatch)."""
+
+
 class NativeError(SimError):
     """The native Embree kernel cannot be built, loaded or called (compiler, library, ABI)."""

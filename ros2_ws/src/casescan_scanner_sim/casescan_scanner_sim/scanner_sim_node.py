@@ -34,6 +34,7 @@ from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
 from casescan_planner.core import transforms as tf
+from casescan_planner.core.kinds import SCAN
 from casescan_scanner_sim import conversions as cv
 from casescan_scanner_sim.core import executor as ex
 from casescan_scanner_sim.core import motion as mo
@@ -386,7 +387,7 @@ class ScannerSimNode(Node):
             wait = float(self._p('trigger_wait'))
             seg = int(sample.segment)
             state = self._io_state.state if self._io_state is not None else None
-            if (wait <= 0.0 or scale == 1.0 or sample.kind != mo.KIND_SCAN
+            if (wait <= 0.0 or scale == 1.0 or sample.kind != SCAN
                     or not sample.trigger or held['segment'] == seg or state not in ready):
                 return False
             held['segment'] = seg

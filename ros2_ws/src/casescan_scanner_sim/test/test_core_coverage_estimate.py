@@ -18,6 +18,7 @@ from casescan_scanner_sim.core import executor as ex
 from casescan_scanner_sim.core.cell import default_cell
 from casescan_scanner_sim.core.laser import LaserScanner
 from casescan_scanner_sim.core.optimize import CellModels
+from casescan_scanner_sim.errors import CoverageEstimateError
 
 CASING = paper_casing(with_features=True)
 SCANNER = paper_scanner()
@@ -65,9 +66,9 @@ def test_scan_move_samples_cover_scan_moves_only(paper_plan):
     assert np.all(paper_plan.kinds[s.pose_index] == 0)
     assert set(np.unique(s.ring)) == set(range(6))
     assert np.all(s.surface[s.ring >= 3] == 1)
-    with pytest.raises(ce.CoverageEstimateError):
+    with pytest.raises(CoverageEstimateError):
         ce.scan_move_samples(paper_plan, step=0.0)
-    with pytest.raises(ce.CoverageEstimateError):
+    with pytest.raises(CoverageEstimateError):
         ce.plan_yaw(paper_plan, default_cell(), 'spin')
 
 

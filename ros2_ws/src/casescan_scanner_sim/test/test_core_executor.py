@@ -11,6 +11,7 @@ import pybullet
 import pytest
 
 from casescan_planner.core import transforms as tf
+from casescan_planner.core.kinds import ADJUST, APPROACH, RETREAT, SCAN
 from casescan_planner.core.casing import paper_casing
 from casescan_planner.core.scanner import paper_scanner
 from casescan_scanner_sim.core import executor as ex
@@ -86,11 +87,11 @@ def _pose(z: float, s: float, tilt: float = 0.0) -> np.ndarray:
 def _plan():
     poses = [_pose(0.3, -0.08), _pose(0.3, 0.04), _pose(0.3, 0.04, math.radians(4)),
              _pose(0.3, 0.10, math.radians(4)), _pose(0.38, 0.10, math.radians(4))]
-    kinds = np.array([mo.KIND_APPROACH, mo.KIND_SCAN, mo.KIND_ADJUST, mo.KIND_SCAN,
-                      mo.KIND_RETREAT], dtype=np.uint8)
+    kinds = np.array([APPROACH, SCAN, ADJUST, SCAN,
+                      RETREAT], dtype=np.uint8)
     pos = np.array([T[:3, 3] for T in poses])
     quat = np.array([tf.quat_from_matrix(T[:3, :3]) for T in poses])
-    return mo.PosePath(pos, quat, kinds, kinds == mo.KIND_SCAN, np.zeros(5, np.int64))
+    return mo.PosePath(pos, quat, kinds, kinds == SCAN, np.zeros(5, np.int64))
 
 
 @pytest.fixture
@@ -121,8 +122,8 @@ def test_points_only_in_scan_segments_and_on_surface(cell):
     assert st.tracked_fraction == 1.0 and st.tracking_losses == 0
     with_points = [f for f in frames if len(f.points)]
     assert with_points and st.points == sum(len(f.points) for f in frames)
-    assert all(f.sample.kind == mo.KIND_SCAN and f.sample.trigger for f in with_points)
-    assert not any(len(f.points) for f in frames if f.sample.kind != mo.KIND_SCAN)
+    assert all(f.sample.kind == SCAN and f.sample.trigger for f in with_points)
+    assert not any(len(f.points) for f in frames if f.sample.kind != SCAN)
     # about point_rate / frame_rate rays per scan frame, most of them hit the wall
     assert np.mean([len(f.points) for f in with_points]) > 0.5 * 12000 / 60
     pts = np.concatenate([f.points for f in with_points]).astype(float)
@@ -184,7 +185,7 @@ def test_pause_halts_robot_and_resumes(cell):
         frames.append(f)
         if f.index == 150:
             break
-    assert frames[-1].sample.kind == mo.KIND_SCAN and len(frames[-1].points)
+    assert frames[-1].sample.kind == SCAN and len(frames[-1].points)
     run.pause('door opened')
     held = [next(gen) for _ in range(60)]
     assert all(f.paused and f.protective_stop and not f.program_running for f in held)
@@ -252,7 +253,7 @@ def test_unreachable_pose_skipped_with_retreat_and_approach(cell):
     assert 'unreachable pose 3' in st.skipped_scan_moves[0][1]
     assert st.skipped_scan_length > 0.0 and 'skipped' in st.message
     assert st.points > 0 and st.ik_failures == 0
-    assert all(f.sample.kind == mo.KIND_SCAN for f in frames if len(f.points))
+    assert all(f.sample.kind == SCAN for f in frames if len(f.points))
     assert {f.sample.pose_index for f in frames if len(f.points)} == {1}
     # the robot retreated from pose 2 and approached pose 4 (no frame near pose 3)
     assert min(np.linalg.norm(f.scanner_pose[:3, 3] - plan.positions[3]) for f in frames) > 1.0
@@ -264,7 +265,7 @@ def test_positioner_follow_turns_only_outside_scan_moves(cell):
     run = _executor(cell)
     assert run.stats.positioner == 'follow'
     for seg in run.program.segments:
-        if seg.kind == mo.KIND_SCAN:
+        if seg.kind == SCAN:
             assert seg.yaw0 == seg.yaw1
     frames = list(run.frames())
     # the patch at azimuth 135 deg is turned to the robot (scan azimuth pi) during the

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from casescan_scanner_sim.core.laser import (GOLDEN_STEP, LaserError, LaserPattern,
-                                             LaserScanner)
+from casescan_scanner_sim.core.laser import GOLDEN_STEP, LaserPattern, LaserScanner
+from casescan_scanner_sim.errors import LaserError
 
 R0 = 0.425
 HEIGHT = 0.60

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from casescan_planner.core import transforms as tf
+from casescan_planner.core.kinds import ADJUST, APPROACH, RETREAT, SCAN
 from casescan_scanner_sim.core import motion as mo
 
 
@@ -27,26 +28,26 @@ def _square_plan(side: float = 0.3, yaw: Optional[list] = None) -> _Plan:
     """Approach, then 4 scan moves of ``side`` m around a square with adjustments between."""
     pos = [[0.0, -0.2, 0.0]]
     quat = [[0.0, 0.0, 0.0, 1.0]]
-    kinds = [mo.KIND_APPROACH]
+    kinds = [APPROACH]
     corners = [[0.0, 0.0, 0.0], [side, 0.0, 0.0], [side, side, 0.0], [0.0, side, 0.0],
                [0.0, 0.0, 0.0]]
     pos.append(corners[0])
     quat.append([0.0, 0.0, 0.0, 1.0])
-    kinds.append(mo.KIND_APPROACH)
+    kinds.append(APPROACH)
     for k in range(1, 5):
         yaw_q = tf.quat_from_axis_angle([0, 0, 1], (k - 1) * math.pi / 2)
         pos.append(corners[k])
         quat.append(yaw_q)
-        kinds.append(mo.KIND_SCAN)
+        kinds.append(SCAN)
         if k < 4:
             pos.append(corners[k])
             quat.append(tf.quat_from_axis_angle([0, 0, 1], k * math.pi / 2))
-            kinds.append(mo.KIND_ADJUST)
+            kinds.append(ADJUST)
     pos.append([0.0, 0.0, 0.1])
     quat.append(quat[-1])
-    kinds.append(mo.KIND_RETREAT)
+    kinds.append(RETREAT)
     kinds = np.array(kinds, dtype=np.uint8)
-    return _Plan(np.array(pos), np.array(quat), kinds, kinds == mo.KIND_SCAN,
+    return _Plan(np.array(pos), np.array(quat), kinds, kinds == SCAN,
                  None if yaw is None else np.array(yaw))
 
 
@@ -93,15 +94,15 @@ def test_program_durations_per_kind():
 def test_sample_follows_path_and_trigger():
     plan = _square_plan(0.3)
     prog = mo.MotionProgram(plan)
-    scan = next(s for s in prog.segments if s.kind == mo.KIND_SCAN)
+    scan = next(s for s in prog.segments if s.kind == SCAN)
     mid = 0.5 * (scan.t_start + scan.t_end)
     smp = prog.sample(mid)
-    assert smp.kind == mo.KIND_SCAN and smp.trigger
+    assert smp.kind == SCAN and smp.trigger
     assert smp.pose[:3, 3] == pytest.approx([0.15, 0.0, 0.0], abs=1e-9)
     assert smp.progress == pytest.approx((0.2 + 0.15) / prog.path_length)
-    adj = next(s for s in prog.segments if s.kind == mo.KIND_ADJUST)
+    adj = next(s for s in prog.segments if s.kind == ADJUST)
     smp = prog.sample(0.5 * (adj.t_start + adj.t_end))
-    assert smp.kind == mo.KIND_ADJUST and not smp.trigger
+    assert smp.kind == ADJUST and not smp.trigger
     # in place, half-way through the 90 deg turn
     assert smp.pose[:3, 3] == pytest.approx([0.3, 0.0, 0.0], abs=1e-12)
     q = tf.quat_from_matrix(smp.pose[:3, :3])
@@ -118,7 +119,7 @@ def test_scan_speed_and_accel_limits_in_samples():
     p = np.array([prog.sample(x).pose[:3, 3] for x in t])
     kinds = np.array([prog.sample(x).kind for x in t])
     v = np.linalg.norm(np.diff(p, axis=0), axis=1) / np.diff(t)
-    scan = (kinds[1:] == mo.KIND_SCAN) & (kinds[:-1] == mo.KIND_SCAN)
+    scan = (kinds[1:] == SCAN) & (kinds[:-1] == SCAN)
     assert v[scan].max() == pytest.approx(plan.speed, rel=1e-3)
     assert v.max() <= mo.DEFAULT_TRANSIT_SPEED * (1 + 1e-6)
 
@@ -139,7 +140,7 @@ def test_start_index_resumes_from_previous_pose():
 def test_positioner_turn_inserted_with_trigger_low():
     # a yaw change in front of a scan move (pose 4) gets a positioner segment of its own
     n = len(_square_plan().kinds)
-    assert _square_plan().kinds[4] == mo.KIND_SCAN
+    assert _square_plan().kinds[4] == SCAN
     yaw = [0.0] * 4 + [0.5] * (n - 4)
     prog = mo.MotionProgram(_square_plan(yaw=yaw))
     turns = [s for s in prog.segments if s.kind == mo.KIND_POSITIONER]
@@ -152,19 +153,19 @@ def test_positioner_turn_inserted_with_trigger_low():
     assert smp.pose[:3, 3] == pytest.approx(turns[0].p0)
     # the scan move itself does not turn the table
     scan = prog.segments[turns[0].index + 1]
-    assert scan.kind == mo.KIND_SCAN and scan.yaw0 == scan.yaw1 == 0.5
+    assert scan.kind == SCAN and scan.yaw0 == scan.yaw1 == 0.5
 
 
 def test_positioner_turns_during_adjustment_not_during_scan():
     # a yaw change in front of a posture adjustment (pose 5) turns the table during it
     base = _square_plan()
     n = len(base.kinds)
-    assert base.kinds[5] == mo.KIND_ADJUST
+    assert base.kinds[5] == ADJUST
     small = math.radians(6.0)
     prog = mo.MotionProgram(_square_plan(yaw=[0.0] * 5 + [small] * (n - 5)))
     assert not [s for s in prog.segments if s.kind == mo.KIND_POSITIONER]
     adj = [s for s in prog.segments if s.pose_index == 5][0]
-    assert adj.kind == mo.KIND_ADJUST and (adj.yaw0, adj.yaw1) == (0.0, small)
+    assert adj.kind == ADJUST and (adj.yaw0, adj.yaw1) == (0.0, small)
     # a 6 deg index fits into the 0.5 s adjustment: the program keeps the paper's timing
     assert adj.duration == pytest.approx(base.adjust_time)
     assert prog.duration == pytest.approx(mo.MotionProgram(base).duration)
@@ -172,7 +173,7 @@ def test_positioner_turns_during_adjustment_not_during_scan():
     assert 0.0 < mid.yaw < small
     assert prog.sample(adj.t_end).yaw == pytest.approx(small)
     for seg in prog.segments:
-        if seg.kind == mo.KIND_SCAN:
+        if seg.kind == SCAN:
             assert seg.yaw0 == seg.yaw1
     # a large turn stretches the adjustment to the positioner's own profile
     big = mo.MotionProgram(_square_plan(yaw=[0.0] * 5 + [1.0] * (n - 5)))
@@ -240,12 +241,12 @@ def test_paper_plan_duration_close_to_eq18():
     plan = plan_scan(paper_casing(), paper_scanner())
     prog = mo.MotionProgram(plan)
     per_kind = prog.kind_durations()
-    n_scan = int(np.count_nonzero(plan.kinds == mo.KIND_SCAN))
+    n_scan = int(np.count_nonzero(plan.kinds == SCAN))
     # scan moves: L / v plus one v / a ramp per move (trapezoid), exactly
     assert per_kind['scan'] == pytest.approx(plan.scan_length / plan.speed
                                              + n_scan * plan.speed / mo.DEFAULT_ACCEL)
     assert per_kind['adjust'] == pytest.approx(
-        np.count_nonzero(plan.kinds == mo.KIND_ADJUST) * plan.adjust_time)
+        np.count_nonzero(plan.kinds == ADJUST) * plan.adjust_time)
     # whole program vs the paper's T = Q / v + N t: ramps add, faster rises save
     assert prog.duration == pytest.approx(plan.estimated_duration, rel=0.04)
     assert prog.duration == pytest.approx(464.375, rel=0.04)

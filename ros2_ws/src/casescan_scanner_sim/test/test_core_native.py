@@ -14,11 +14,12 @@ from embreex import rtcore_scene
 from embreex.mesh_construction import TriangleMesh
 
 from casescan_planner.core.casing import paper_casing
-from casescan_planner.core.plan import SCAN, paper_options, plan_scan
+from casescan_planner.core.kinds import SCAN
+from casescan_planner.core.plan import paper_options, plan_scan
 from casescan_planner.core.scanner import ScannerModel
 from casescan_scanner_sim.core import native
-from casescan_scanner_sim.core.laser import LaserError, LaserScanner
-from casescan_scanner_sim.errors import NativeError, SimError
+from casescan_scanner_sim.core.laser import LaserScanner
+from casescan_scanner_sim.errors import LaserError, NativeError, SimError
 
 PKG_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -149,7 +150,8 @@ def test_occluders_and_switches(casing_mesh):
 def test_disabled_kernel_falls_back_with_the_reason():
     code = ('from types import SimpleNamespace\n'
             'import trimesh\n'
-            'from casescan_scanner_sim.core.laser import LaserScanner, LaserError\n'
+            'from casescan_scanner_sim.core.laser import LaserScanner\n'
+            'from casescan_scanner_sim.errors import LaserError\n'
             'from casescan_planner.core.scanner import ScannerModel\n'
             'm = trimesh.creation.box(extents=(1, 1, 0.01))\n'
             'ls = LaserScanner(m, ScannerModel())\n'

@@ -3,8 +3,9 @@ import numpy as np
 import pytest
 
 from casescan_scanner_sim.core.pointcloud import (FLOAT32, LAYOUT, LAYOUT_WITH_NORMALS,
-                                                  UINT16, PointCloudError, make_layout,
-                                                  pack, to_bytes, unpack)
+                                                  UINT16, make_layout, pack, to_bytes,
+                                                  unpack)
+from casescan_scanner_sim.errors import PointCloudError
 
 
 def frame(m, seed=0):

@@ -6,7 +6,8 @@ import pytest
 
 from casescan_planner.core import transforms as tf
 from casescan_planner.core.casing import paper_casing
-from casescan_planner.core.plan import APPROACH, RETREAT, paper_options, plan_scan
+from casescan_planner.core.kinds import APPROACH, RETREAT
+from casescan_planner.core.plan import paper_options, plan_scan
 from casescan_planner.core.scanner import ScannerModel
 from casescan_scanner_sim.core.cell import default_cell, positioner_yaw_facing
 from casescan_scanner_sim.core.reach import (check_reachability, mount_equivalent_poses,

@@ -16,6 +16,8 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
+from casescan_planner.core.kinds import SURFACES
+
 from ..errors import ReportError
 from .design import DesignCasing
 
@@ -274,8 +276,8 @@ def wall_coverage(points: np.ndarray, casing: DesignCasing, surface: str,
     :returns: the wall's coverage.
     :raises ReportError: for a bad surface name, spacing, tolerance or cell size.
     """
-    if surface not in ('outer', 'inner'):
-        raise ReportError(f"surface must be 'outer' or 'inner', got {surface!r}")
+    if surface not in SURFACES:
+        raise ReportError(f'surface must be one of {SURFACES}, got {surface!r}')
     if not (math.isfinite(spacing) and spacing > 0):
         raise ReportError(f'spacing must be > 0 m, got {spacing}')
     if samples is None:

@@ -22,6 +22,8 @@ from typing import Any, Optional, Sequence
 
 import numpy as np
 
+from casescan_planner.core.kinds import SCAN, SURFACES
+
 from ..errors import BagError, ReportError
 from . import figures
 from .bag import ensure_readable
@@ -29,9 +31,6 @@ from .cloud import cloud_fields, cloud_problem
 from .coverage import INNER, OUTER, STRAY, WallCoverage, classify_points, wall_coverage
 from .design import DesignCasing, casing_from_geometry
 from .thickness import ThicknessMap, wall_thickness
-
-KIND_SCAN = 0
-KIND_ADJUST = 1
 
 
 @dataclass
@@ -117,7 +116,7 @@ def _plan_from_msg(msg: Any) -> PlanInfo:
                 'with_features': bool(c.with_features), 'mesh_file': str(c.mesh_file),
                 'frame_id': str(c.frame_id)},
         positions=positions, ring_index=arr(msg.ring_index, np.int64, 0),
-        segment_kinds=arr(msg.segment_kinds, np.int64, KIND_SCAN),
+        segment_kinds=arr(msg.segment_kinds, np.int64, SCAN),
         trigger=arr(msg.trigger, bool, False), rings=rings,
         scan_length=float(msg.scan_length), rise_length=float(msg.rise_length),
         path_length=float(msg.path_length), posture_count=int(msg.posture_count),
@@ -232,7 +231,7 @@ class SessionReport:
 def build_report(points: np.ndarray, casing: DesignCasing, *, plan: Optional[PlanInfo] = None,
                  status: Sequence[dict[str, Any]] = (), io_events: Sequence[dict] = (),
                  spacing: float = 0.001, tolerance: float = 0.001, cell: float = 0.005,
-                 surfaces: Sequence[str] = ('outer', 'inner'),
+                 surfaces: Sequence[str] = SURFACES,
                  extra: Optional[dict[str, Any]] = None) -> SessionReport:
     """Compute coverage, density, uncovered regions, wall thickness and timing from arrays.
 
@@ -251,9 +250,9 @@ def build_report(points: np.ndarray, casing: DesignCasing, *, plan: Optional[Pla
     for name, value in (('spacing', spacing), ('tolerance', tolerance), ('cell', cell)):
         if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
             raise ReportError(f'{name} must be a finite number > 0 m, got {value!r}')
-    bad = [s for s in surfaces if s not in ('outer', 'inner')]
+    bad = [s for s in surfaces if s not in SURFACES]
     if bad or not surfaces:
-        raise ReportError(f"surfaces must be 'outer' and/or 'inner', got {list(surfaces)}")
+        raise ReportError(f'surfaces must be some of {SURFACES}, got {list(surfaces)}')
     t0 = time.perf_counter()
     points = np.asarray(points, dtype=float).reshape(-1, 3)
     points = points[np.all(np.isfinite(points), axis=1)]
@@ -349,7 +348,7 @@ def summary_rows(summary: dict[str, Any]) -> list[tuple[str, str]]:
         ('simulated time', _fmt(timing.get('simulated_s'), 1, 1, ' s')),
         ('points', str(summary.get('points', {}).get('total', 0))),
     ]
-    for s in ('outer', 'inner'):
+    for s in SURFACES:
         if s in cov:
             rows.append((f'reconstruction rate {s}',
                          _fmt(cov[s]['reconstruction_rate'], 100, 2, ' %')))
@@ -483,7 +482,6 @@ def report_from_bag(bag_dir: Path, out_dir: Optional[Path] = None, *, spacing: f
     read_s = time.perf_counter() - t0
     if casing is None:
         casing = casing_of_plan(data.plan)
-    surfaces = ('outer', 'inner')
     extra = {'bag': {'path': str(bag_dir), 'topic_counts': data.topic_counts,
                      'clouds': data.clouds, 'malformed_clouds': data.malformed_clouds,
                      'malformed_reasons': data.malformed_reasons[:20],
@@ -493,7 +491,7 @@ def report_from_bag(bag_dir: Path, out_dir: Optional[Path] = None, *, spacing: f
                      'read_time_s': read_s}}
     report = build_report(data.points, casing, plan=data.plan, status=data.status,
                           io_events=data.io_events, spacing=spacing, tolerance=tolerance,
-                          cell=cell, surfaces=surfaces, extra=extra)
+                          cell=cell, surfaces=SURFACES, extra=extra)
     report.intensity = data.intensity
     files = write_report(report, Path(out_dir) if out_dir else bag_dir.parent / 'report', ply)
     return report, files

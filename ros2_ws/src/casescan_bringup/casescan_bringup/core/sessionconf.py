@@ -11,10 +11,11 @@ from typing import Any, Optional
 
 import yaml
 
+from casescan_planner.core.kinds import SURFACE_CHOICES
+
 from ..errors import SessionError
 
 METHODS = ('paper', 'model', 'optimized')
-SURFACES = ('outer', 'inner', 'both')
 NODE_KEYS = ('planner', 'io', 'sim')
 
 
@@ -67,8 +68,9 @@ def validate(config: dict[str, Any]) -> None:
             raise SessionError(f'casings.{s["casing"]}.{key} must be a number, got {v!r}')
     if s.get('method') not in METHODS:
         raise SessionError(f"method must be one of {METHODS}, got {s.get('method')!r}")
-    if s.get('surfaces') not in SURFACES:
-        raise SessionError(f"surfaces must be one of {SURFACES}, got {s.get('surfaces')!r}")
+    if s.get('surfaces') not in SURFACE_CHOICES:
+        raise SessionError(f"surfaces must be one of {SURFACE_CHOICES}, got "
+                           f"{s.get('surfaces')!r}")
     _number(s, 'point_rate', 1.0, 480000.0)
     _number(s, 'time_scale', 0.0, 1000.0)
     _number(s, 'start_index', 0, 2**32 - 1)

@@ -22,10 +22,10 @@ from typing import List, Optional, Tuple
 import numpy as np
 import trimesh
 
+from casescan_planner.core.kinds import SURFACES
 from casescan_planner.errors import CasingError, MeshError
 
 FEATURE_KINDS = ('pocket', 'boss')
-SURFACES = ('outer', 'inner')
 
 #: Largest mesh accepted by :meth:`MeshCasing.from_file` (faces).
 MAX_MESH_FACES = 5_000_000

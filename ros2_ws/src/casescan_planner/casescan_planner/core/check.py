@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from casescan_planner.core import transforms as tf
+from casescan_planner.core.kinds import SCAN, SURFACES
 
 if TYPE_CHECKING:  # pragma: no cover
     from casescan_planner.core.plan import ScanPlan
@@ -97,8 +98,6 @@ def scan_move_distances(plan: 'ScanPlan', samples: int = 3, rays: int = 9) -> np
     :returns: ``(M, samples, 2 rays)`` distances, m (NaN = miss) for the M scan moves in
         pose order (move into pose ``i`` for every SCAN pose ``i``).
     """
-    from casescan_planner.core.plan import SCAN
-
     cone = plan.casing.cone
     idx = np.flatnonzero(plan.kinds == SCAN)
     idx = idx[idx > 0]
@@ -114,7 +113,7 @@ def scan_move_distances(plan: 'ScanPlan', samples: int = 3, rays: int = 9) -> np
     surf = [plan.rings[int(k)].surface for k in plan.ring_index[idx]]
     slope = math.tan(cone.cone_angle)
     out = np.empty((idx.size, samples, dirs_local.shape[0]))
-    for surface in ('outer', 'inner'):
+    for surface in SURFACES:
         sel = np.array([s == surface for s in surf])
         if not np.any(sel):
             continue
@@ -134,8 +133,6 @@ def check_band(plan: 'ScanPlan', samples: int = 3, rays: int = 9) -> BandReport:
     :param rays: rays per fan of the laser cross.
     :returns: :class:`BandReport`.
     """
-    from casescan_planner.core.plan import SCAN
-
     dist = scan_move_distances(plan, samples, rays)
     lo, hi = plan.scanner.standoff_min, plan.scanner.standoff_max
     if dist.size == 0:
@@ -173,7 +170,7 @@ def standoff_along_z(plan: 'ScanPlan', pose_indices: np.ndarray) -> np.ndarray:
     idx = np.asarray(pose_indices, dtype=int)
     R = tf.matrix_from_quat(plan.quaternions[idx])
     out = np.empty(idx.size)
-    for surface in ('outer', 'inner'):
+    for surface in SURFACES:
         sel = np.array([plan.rings[int(plan.ring_index[i])].surface == surface for i in idx],
                        dtype=bool)
         if not np.any(sel):

@@ -20,8 +20,8 @@ from typing import Any, Dict, List, Sequence
 import numpy as np
 
 from casescan_planner.core import transforms as tf
-from casescan_planner.core.plan import (ADJUST, APPROACH, KIND_NAMES, RETREAT, RISE, SCAN,
-                                        ScanPlan)
+from casescan_planner.core.kinds import ADJUST, APPROACH, KIND_NAMES, RETREAT, RISE, SCAN
+from casescan_planner.core.plan import ScanPlan
 from casescan_planner.errors import ExportError
 
 _IDENT_OK = set('abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_')

@@ -43,19 +43,11 @@ import numpy as np
 from casescan_planner.core import transforms as tf
 from casescan_planner.core.casing import ConeCasing, MeshCasing
 from casescan_planner.core.field import max_deflection
+from casescan_planner.core.kinds import (ADJUST, APPROACH, RETREAT, RISE, SCAN, SURFACE_CHOICES,
+                                         SURFACES)
 from casescan_planner.core.rings import RingLayout, ceil_count, ring_layout
 from casescan_planner.core.scanner import ScannerModel
 from casescan_planner.errors import PlannerError, PlanningError
-
-SCAN = 0
-ADJUST = 1
-RISE = 2
-APPROACH = 3
-RETREAT = 4
-KIND_NAMES = {SCAN: 'scan', ADJUST: 'adjust', RISE: 'rise', APPROACH: 'approach',
-              RETREAT: 'retreat'}
-
-SURFACE_CHOICES = ('outer', 'inner', 'both')
 
 #: The paper's deflection angles (deg) of Tables 3 (before compensation) and 4 (after).
 PAPER_GAMMAS_DEG = {3: (5.8, 6.2, 6.7), 4: (5.5, 6.0, 6.5)}
@@ -302,7 +294,7 @@ def ring_specs(casing: Casing, scanner: ScannerModel, options: PlanOptions
     cone = _cone_of(casing)
     layout = ring_layout(cone.bottom_radius, cone.height, cone.cone_angle, scanner,
                          options.compensate_overlap)
-    surfaces = ['outer', 'inner'] if options.surfaces == 'both' else [options.surfaces]
+    surfaces = list(SURFACES) if options.surfaces == 'both' else [options.surfaces]
     specs: List[RingSpec] = []
     for surface in surfaces:
         radii = cone.surface_radius(surface, layout.heights)

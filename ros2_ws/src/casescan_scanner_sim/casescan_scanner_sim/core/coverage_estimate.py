@@ -42,16 +42,12 @@ from embreex import rtcore_scene
 from embreex.mesh_construction import TriangleMesh
 
 from casescan_planner.core import transforms as tf
-from casescan_scanner_sim.errors import SimError
+from casescan_planner.core.kinds import SCAN, SURFACES, surface_code, surface_name
+from casescan_scanner_sim.errors import CoverageEstimateError
 
-SCAN = 0
 #: Levels a design sample reaches (see the module docstring), in order.
 LEVEL_NAMES = ('field', 'shadow', 'robot', 'tracker', 'covered')
 FIELD, SHADOW, ROBOT, TRACKER, COVERED = range(5)
-
-
-class CoverageEstimateError(SimError):
-    """Bad input to the coverage estimate."""
 
 
 # ---------------------------------------------------------------------- ray casting
@@ -276,7 +272,7 @@ def scan_move_samples(plan: Any, yaw: Optional[np.ndarray] = None, step: float =
     kinds = np.asarray(plan.kinds).astype(int)
     trig = np.asarray(plan.trigger, dtype=bool)
     rings = np.asarray(getattr(plan, 'ring_index', np.zeros(len(kinds))), dtype=int)
-    surf_of = {r.index: (0 if r.surface == 'outer' else 1) for r in getattr(plan, 'rings', [])}
+    surf_of = {r.index: surface_code(r.surface) for r in getattr(plan, 'rings', [])}
     n = len(kinds)
     yaw = np.zeros(n) if yaw is None else np.asarray(yaw, dtype=float)
     poses, yaws, idx = [], [], []
@@ -493,7 +489,7 @@ class SurfaceGrid:
     """
 
     def __init__(self, casing: Any, scanner: Any, mesh: Any = None, spacing: float = 0.001,
-                 surfaces: Sequence[str] = ('outer', 'inner'),
+                 surfaces: Sequence[str] = SURFACES,
                  max_incidence: float = math.radians(70.0), camera_baseline: float = 0.2,
                  field_margin: float = 0.003, hit_tolerance: float = 0.001) -> None:
         """Sample the walls and build the ray scene."""
@@ -686,11 +682,10 @@ def accumulate(grid: SurfaceGrid, samples: ScanSamples, pose_level: np.ndarray,
     :param levels: levels to update in place (default: all zeros).
     :returns: ``{surface: (S,) int8 levels}``.
     """
-    names = {0: 'outer', 1: 'inner'}
     if levels is None:
         levels = {s: np.zeros(len(w), dtype=np.int8) for s, w in grid.walls.items()}
     for k in range(len(samples)):
-        surface = names[int(samples.surface[k])]
+        surface = surface_name(samples.surface[k])
         if surface not in grid.walls:
             continue
         lev = levels[surface]

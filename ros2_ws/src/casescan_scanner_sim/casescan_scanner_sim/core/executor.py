@@ -56,6 +56,7 @@ from typing import Any, Callable, Iterator, List, Optional, Sequence, Tuple, Uni
 import numpy as np
 
 from casescan_planner.core import transforms as tf
+from casescan_planner.core.kinds import APPROACH, RETREAT, SCAN
 from casescan_scanner_sim.core import motion as mo
 from casescan_scanner_sim.errors import ExecutionError, SimError
 
@@ -381,7 +382,7 @@ class ScanExecutor:
             source = 'plan'
         elif self.options.positioner_mode == 'follow':
             from casescan_scanner_sim.core.cell import positioner_yaw_facing
-            yaw = positioner_yaw_facing(P, layout, np.cumsum(kinds != mo.KIND_SCAN))
+            yaw = positioner_yaw_facing(P, layout, np.cumsum(kinds != SCAN))
             source = 'follow'
         else:
             yaw = np.full(n, float(getattr(layout, 'yaw', 0.0)))
@@ -496,7 +497,7 @@ class ScanExecutor:
         for arc in (short, short - math.copysign(2.0 * math.pi, short)):
             plan = mo.PosePath(np.array([pa, pb]),
                                tf.quat_from_matrix(np.array([Pa[:3, :3], Pb[:3, :3]])),
-                               np.array([mo.KIND_APPROACH] * 2, dtype=np.uint8),
+                               np.array([APPROACH] * 2, dtype=np.uint8),
                                np.zeros(2, bool), np.zeros(2, np.int64), None,
                                arc=np.array([0.0, arc]))
             prog = mo.MotionProgram(plan, self.options.motion, 1)
@@ -556,18 +557,18 @@ class ScanExecutor:
             a = i - 1 if i > 0 else None
             b = j + 1 if j + 1 < n else None
             for k in range(i, min(j + 2, n)):
-                if kinds[k] == mo.KIND_SCAN and trig[k]:
+                if kinds[k] == SCAN and trig[k]:
                     why = reasons.get(k) or reasons.get(k - 1) or 'unreachable'
                     culprit = k if k in bad else k - 1
                     skipped.append((k, f'touches unreachable pose {culprit} ({why})'))
             R = None if a is None else backed(P[a], yaw[a])
             if R is not None:
-                add(R, mo.KIND_RETREAT, False, yaw[a], a, False)
+                add(R, RETREAT, False, yaw[a], a, False)
             if b is not None:
                 A = backed(P[b], yaw[b])
                 arc = 0.0 if R is None else self._arc_choice(R, A, yaw[a], yaw[b])
-                add(A, mo.KIND_APPROACH, False, yaw[b], b, False, arc)
-                add(P[b], mo.KIND_APPROACH, False, yaw[b], b, True)
+                add(A, APPROACH, False, yaw[b], b, False, arc)
+                add(P[b], APPROACH, False, yaw[b], b, True)
             i = j + 2
         P_exec = np.array(poses)
         path = mo.PosePath(P_exec[:, :3, 3].copy(), tf.quat_from_matrix(P_exec[:, :3, :3]),
@@ -692,7 +693,7 @@ class ScanExecutor:
                                                self._los_blockers, pts[k], False).reason()
         # laser: frames in triggered scan moves with the scanner tracked
         points: List[Optional[Any]] = [None] * k_frames
-        meas = np.nonzero((batch.kind == mo.KIND_SCAN) & batch.trigger & tracked & ok)[0]
+        meas = np.nonzero((batch.kind == SCAN) & batch.trigger & tracked & ok)[0]
         per_frame = opt.point_rate / opt.frame_rate
         counts = np.zeros(k_frames, dtype=np.int64)
         for k in meas:
@@ -787,7 +788,7 @@ class ScanExecutor:
             tracked = bool(ch.tracked[k])
             triggered = bool(self._trigger(sample)) and not paused
             measuring = triggered and tracked
-            in_scan = (not paused and sample.kind == mo.KIND_SCAN and sample.trigger)
+            in_scan = (not paused and sample.kind == SCAN and sample.trigger)
             if in_scan:
                 stats.scan_time += dt
                 if tracked:

@@ -63,7 +63,7 @@ from embreex import rtcore_scene
 from embreex.mesh_construction import TriangleMesh
 
 from casescan_scanner_sim.core import native
-from casescan_scanner_sim.errors import NativeError
+from casescan_scanner_sim.errors import LaserError, NativeError
 
 #: Golden-ratio conjugate: the default frame-to-frame step of the line phase.
 GOLDEN_STEP = (math.sqrt(5.0) - 1.0) / 2.0
@@ -83,14 +83,6 @@ _MIN_RAYS_PER_THREAD = 2048
 _BLOCK_RAYS = 8192
 #: Ray-casting backends of :class:`LaserScanner`.
 BACKENDS = ('auto', 'native', 'embreex')
-
-
-class LaserError(ValueError):
-    """Bad input to the laser scanner model (mesh, pose, pattern or parameters).
-
-    Lives here until ``casescan_scanner_sim.errors`` exists; it derives from
-    :class:`ValueError` so generic callers can catch it too.
-    """
 
 
 @dataclass(frozen=True)

@@ -44,20 +44,16 @@ from typing import Any, Callable, List, Optional, Sequence
 import numpy as np
 
 from casescan_planner.core import transforms as tf
+from casescan_planner.core.kinds import ADJUST, APPROACH, KIND_NAMES as PLAN_KIND_NAMES
+from casescan_planner.core.kinds import RISE, SCAN, SegmentKind
 from casescan_scanner_sim.errors import MotionError
 
-# Segment kinds: the values of casescan_msgs/ScanPlan KIND_* and of the planner core's plan.
-KIND_SCAN = 0
-KIND_ADJUST = 1
-KIND_RISE = 2
-KIND_APPROACH = 3
-KIND_RETREAT = 4
-#: Program-internal segment: the positioner turns, the scanner rests in the workpiece frame.
-KIND_POSITIONER = 5
+#: Program-internal segment kind, after the plan's (:class:`SegmentKind`): the positioner
+#: turns, the scanner rests in the workpiece frame.
+KIND_POSITIONER = max(SegmentKind) + 1
 
-KIND_NAMES = {KIND_SCAN: 'scan', KIND_ADJUST: 'adjust', KIND_RISE: 'rise',
-              KIND_APPROACH: 'approach', KIND_RETREAT: 'retreat',
-              KIND_POSITIONER: 'positioner'}
+#: Name of every segment kind of a program: the plan's kinds and :data:`KIND_POSITIONER`.
+KIND_NAMES = {**PLAN_KIND_NAMES, KIND_POSITIONER: 'positioner'}
 
 #: Default acceleration limit of linear moves, m/s^2 (paper section 4.2).
 DEFAULT_ACCEL = 0.5
@@ -183,7 +179,7 @@ class Segment:
 
     :param index: position in the program's segment list.
     :param pose_index: plan pose this segment moves into.
-    :param kind: ``KIND_*``.
+    :param kind: a :class:`SegmentKind` or :data:`KIND_POSITIONER`.
     :param trigger: plan trigger flag during the segment (the robot's scan output).
     :param t_start: start time since the program start, s.
     :param t_end: end time, s.
@@ -273,7 +269,7 @@ class MotionSample:
     :param t: program time, s.
     :param segment: index into :attr:`MotionProgram.segments`.
     :param pose_index: plan pose being moved to.
-    :param kind: segment kind (``KIND_*``).
+    :param kind: segment kind (a :class:`SegmentKind` or :data:`KIND_POSITIONER`).
     :param trigger: plan trigger flag of the segment (the robot's scan output).
     :param pose: scanner pose in the workpiece frame, ``(4, 4)``.
     :param yaw: positioner yaw, rad.
@@ -359,10 +355,11 @@ def _plan_arrays(plan: Any) -> tuple:
     if np.any(norms < 1e-9):
         raise MotionError('plan contains a zero quaternion')
     quat = quat / norms[:, None]
-    bad = ~np.isin(kinds, list(KIND_NAMES)[:5])
+    bad = ~np.isin(kinds, list(SegmentKind))
     if np.any(bad):
         raise MotionError(f'plan pose {int(np.argmax(bad))} has unknown segment kind '
-                          f'{int(kinds[np.argmax(bad)])}; allowed 0..4 (ScanPlan.KIND_*)')
+                          f'{int(kinds[np.argmax(bad)])}; allowed {int(min(SegmentKind))}..'
+                          f'{int(max(SegmentKind))} (ScanPlan.KIND_*)')
     if yaw_field is None or len(yaw_field) == 0:
         yaw = np.zeros(n)
     else:
@@ -386,7 +383,7 @@ def _plan_arrays(plan: Any) -> tuple:
 
 
 #: Kinds of motion during which the turntable may turn (never during a scan move).
-YAW_MERGE_KINDS = (KIND_ADJUST, KIND_RISE, KIND_APPROACH)
+YAW_MERGE_KINDS = (ADJUST, RISE, APPROACH)
 
 
 @dataclass
@@ -525,7 +522,7 @@ class MotionProgram:
         turn = abs(y1 - yaw)
         yaw_time = trapezoid_duration(turn, o.positioner_speed, o.positioner_accel) \
             if turn > 1e-12 else 0.0
-        if yaw_time > 0.0 and kind != KIND_ADJUST and arc == 0.0:
+        if yaw_time > 0.0 and kind != ADJUST and arc == 0.0:
             # a transit while the table turns runs straight in the table's base frame (the
             # world): in the workpiece frame it turns back by the table's turn, so position
             # and orientation are interpolated where the robot moves, without the ambiguity
@@ -538,12 +535,12 @@ class MotionProgram:
         else:
             length = float(np.linalg.norm(p1 - p0))
             angle = float(tf.quat_angle_between(q0, q1))
-        if kind == KIND_ADJUST:
+        if kind == ADJUST:
             return Segment(index, pose_index, kind, trigger, t,
                            t + max(self.adjust_time, yaw_time), p0.copy(), p1.copy(),
                            q0.copy(), q1.copy(), yaw, y1, length, angle, path, 'smooth',
                            **yaw_fields)
-        speed = self.speed if kind == KIND_SCAN else o.transit_speed
+        speed = self.speed if kind == SCAN else o.transit_speed
         t_lin = trapezoid_duration(length, speed, o.accel)
         t_rot = trapezoid_duration(angle, o.rotation_speed, o.rotation_accel)
         if t_lin >= t_rot:
@@ -772,7 +769,7 @@ class PosePath:
 
     :param positions: ``(N, 3)`` m, workpiece frame.
     :param quaternions: ``(N, 4)`` (x, y, z, w).
-    :param kinds: ``(N,)`` uint8 ``KIND_*`` of the motion into each pose.
+    :param kinds: ``(N,)`` uint8 :class:`SegmentKind` of the motion into each pose.
     :param trigger: ``(N,)`` bool, trigger high during the motion into each pose.
     :param ring_index: ``(N,)`` ring of each pose.
     :param positioner_yaw: ``(N,)`` rad or None (the positioner does not move).
@@ -806,5 +803,5 @@ class PosePath:
         pos = np.asarray(positions, dtype=float).reshape(-1, 3)
         n = pos.shape[0]
         return cls(pos, np.asarray(quaternions, dtype=float).reshape(-1, 4),
-                   np.full(n, KIND_SCAN, dtype=np.uint8), np.ones(n, dtype=bool),
+                   np.full(n, SCAN, dtype=np.uint8), np.ones(n, dtype=bool),
                    np.zeros(n, dtype=np.int64), None, float(speed), float(adjust_time))

@@ -47,6 +47,7 @@ import numpy as np
 from casescan_planner.core import plan as planmod
 from casescan_planner.core import transforms as tf
 from casescan_planner.core.field import max_deflection
+from casescan_planner.core.kinds import APPROACH, RETREAT, SCAN
 from casescan_planner.core.scanner import ScannerModel
 from casescan_planner.errors import PlanningError
 
@@ -309,8 +310,8 @@ def _assign_yaw(plan: planmod.ScanPlan, sectors: Dict[int, RingSectors],
     kinds = np.asarray(plan.kinds)
     for ring in plan.rings:
         i = ring.first_pose - 1
-        if ring.surface == 'inner' and i >= 1 and kinds[i] == planmod.APPROACH \
-                and kinds[i - 1] == planmod.RETREAT:
+        if ring.surface == 'inner' and i >= 1 and kinds[i] == APPROACH \
+                and kinds[i - 1] == RETREAT:
             yaw[i] = yaw[i - 1]
     # continuity: shift each pose by whole turns toward the previous one
     for i in range(1, n_pose):
@@ -361,7 +362,7 @@ def motion_samples(plan: Any, yaw: np.ndarray, step: float = 0.03,
         length = float(np.linalg.norm(pos[i] - pos[i - 1]))
         angle = float(tf.quat_angle_between(quat[i - 1], quat[i]))
         k = max(1, int(math.ceil(length / step)), int(math.ceil(angle / yaw_step)))
-        is_scan = kinds[i] == planmod.SCAN and trig[i]
+        is_scan = kinds[i] == SCAN and trig[i]
         for s in np.linspace(0.0, 1.0, k + 1)[1:]:
             poses.append(tf.pose_matrix(pos[i - 1] + s * (pos[i] - pos[i - 1]),
                                         slerp(quat[i - 1], quat[i], float(s))))

@@ -20,15 +20,13 @@ from typing import Optional, Tuple
 
 import numpy as np
 
+from casescan_scanner_sim.errors import PointCloudError
+
 #: ``sensor_msgs/PointField`` datatype constants (values of the message definition).
 INT8, UINT8, INT16, UINT16, INT32, UINT32, FLOAT32, FLOAT64 = range(1, 9)
 
 _NUMPY_OF_DATATYPE = {INT8: '<i1', UINT8: '<u1', INT16: '<i2', UINT16: '<u2',
                       INT32: '<i4', UINT32: '<u4', FLOAT32: '<f4', FLOAT64: '<f8'}
-
-
-class PointCloudError(ValueError):
-    """Arrays that do not fit the point cloud layout (shape or length mismatch)."""
 
 
 @dataclass(frozen=True)

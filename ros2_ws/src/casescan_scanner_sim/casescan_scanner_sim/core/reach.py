@@ -18,6 +18,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from casescan_planner.core import transforms as tf
+from casescan_planner.core.kinds import SURFACE_CHOICES, SURFACES
 
 from casescan_scanner_sim.core.cell import CellLayout
 from casescan_scanner_sim.core.kinematics import OPWKinematics, max_joint_speed_ratio, wrap_to_pi
@@ -412,8 +413,8 @@ def paper_like_rings(surfaces: str = 'both', bottom_radius: float = 0.425,
     :returns: :class:`RingPoses`.
     :raises ReachError: on bad arguments.
     """
-    if surfaces not in ('outer', 'inner', 'both'):
-        raise ReachError(f"surfaces must be 'outer', 'inner' or 'both', got {surfaces!r}")
+    if surfaces not in SURFACE_CHOICES:
+        raise ReachError(f'surfaces must be one of {SURFACE_CHOICES}, got {surfaces!r}')
     if points_per_move < 2 or direction not in (1, -1):
         raise ReachError('points_per_move must be >= 2 and direction +1 or -1')
     beta = cone_angle
@@ -422,7 +423,7 @@ def paper_like_rings(surfaces: str = 'both', bottom_radius: float = 0.425,
     v = (mc - m) / mc
     poses, seg, rings, inner = [], [], [], []
     seg_id = 0
-    kinds = ['outer', 'inner'] if surfaces == 'both' else [surfaces]
+    kinds = list(SURFACES) if surfaces == 'both' else [surfaces]
     for kind in kinds:
         for i in range(1, mc + 1):
             h = (2 * i - 1) * (field_height / 2.0) * math.cos(beta) * (1.0 - v)
