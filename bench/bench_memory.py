@@ -48,7 +48,7 @@ path, sim_seconds = sys.argv[1], float(sys.argv[2])
 rows = [('imports', rss(), 0.0)]
 t0 = time.perf_counter()
 casing = casing_from_parameters(0.425, 0.60, 0.0, 0.004, mesh_file=path)
-mesh = casing.mesh
+mesh = casing.mesh()
 rows.append(('mesh loaded + cone fit', rss(), time.perf_counter() - t0))
 layout = default_cell()
 t0 = time.perf_counter()

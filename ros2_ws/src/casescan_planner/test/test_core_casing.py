@@ -184,6 +184,21 @@ def test_mesh_casing_fit_recovers_parameters(tmp_path, paper_mesh):
     assert fit.wall_thickness == pytest.approx(0.006, abs=1e-4)
 
 
+def test_every_casing_has_one_mesh_method():
+    """``mesh(spacing=None)`` on every casing; a mesh casing returns its own mesh unchanged."""
+    cone = ConeCasing(0.3, 0.4, math.radians(15), 0.006)
+    coarse, default = cone.mesh(0.05), cone.mesh()
+    assert isinstance(coarse, trimesh.Trimesh) and coarse.is_watertight
+    # None is the documented default spacing: finer than 0.05 m, so more faces
+    assert len(default.faces) > len(coarse.faces)
+    mc = MeshCasing.from_mesh(coarse)
+    assert mc.mesh() is coarse and mc.mesh(0.001) is coarse and mc.mesh(None) is coarse
+    for casing in (cone, mc):
+        for bad in (0.0, -0.01, 0.2, float('nan')):
+            with pytest.raises(CasingError, match='mesh spacing'):
+                casing.mesh(bad)
+
+
 def test_mesh_casing_millimetres_reported(tmp_path):
     m = paper_casing(False).mesh(0.02)
     m.apply_scale(1000.0)

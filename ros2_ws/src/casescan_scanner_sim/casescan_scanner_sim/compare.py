@@ -184,8 +184,7 @@ def run_executor(plan: Any, layout: Any, models: Any, spacing: float = 0.001,
     from casescan_scanner_sim.core import executor as ex
     from casescan_scanner_sim.core.laser import LaserScanner
     casing = plan.casing
-    mesh = casing.mesh(DEMO_SIM['mesh_spacing']) if callable(getattr(casing, 'mesh', None)) \
-        else casing.mesh
+    mesh = casing.mesh(DEMO_SIM['mesh_spacing'])
     laser = LaserScanner(mesh, plan.scanner or paper_scanner())
     t0 = time.time()
     options = ex.ExecutorOptions(

@@ -313,9 +313,7 @@ class ScannerSimNode(Node):
                 mesh_file=str(self._p('casing.mesh_file')),
                 with_features=bool(self._p('casing.with_features')),
                 frame_id=str(self._p('frame_id')))
-            mesh_fn = getattr(casing, 'mesh')
-            mesh = mesh_fn(float(self._p('casing.mesh_spacing'))) if callable(mesh_fn) \
-                else mesh_fn
+            mesh = casing.mesh(float(self._p('casing.mesh_spacing')))
             layout = self._layout()
             world = SimWorld(layout, mesh)
             laser = LaserScanner(mesh, paper_scanner(), frame_rate=float(self._p('frame_rate')))

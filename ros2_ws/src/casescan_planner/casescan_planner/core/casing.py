@@ -31,6 +31,26 @@ FEATURE_KINDS = ('pocket', 'boss')
 MAX_MESH_FACES = 5_000_000
 #: Largest mesh file accepted by :meth:`MeshCasing.from_file`, bytes.
 MAX_MESH_BYTES = 1_000_000_000
+#: Default and allowed range of the ``spacing`` argument of the casings' ``mesh()``, m.
+DEFAULT_MESH_SPACING = 0.005
+MESH_SPACING_RANGE = (0.0005, 0.1)
+
+
+def mesh_spacing(spacing: Optional[float]) -> float:
+    """Return the ``spacing`` argument of a casing's ``mesh()``, checked.
+
+    :param spacing: grid spacing, m, in :data:`MESH_SPACING_RANGE`; None: the default
+        :data:`DEFAULT_MESH_SPACING`.
+    :returns: the spacing, m.
+    :raises CasingError: on a spacing out of range.
+    """
+    if spacing is None:
+        return DEFAULT_MESH_SPACING
+    lo, hi = MESH_SPACING_RANGE
+    if not (isinstance(spacing, (int, float)) and math.isfinite(spacing)
+            and lo <= spacing <= hi):
+        raise CasingError(f'mesh spacing must be in [{lo}, {hi}] m, got {spacing!r}')
+    return float(spacing)
 
 
 @dataclass(frozen=True)
@@ -310,7 +330,7 @@ class ConeCasing:
         return th, zz
 
     # ------------------------------------------------------------------ mesh
-    def mesh(self, spacing: float = 0.005) -> trimesh.Trimesh:
+    def mesh(self, spacing: Optional[float] = None) -> trimesh.Trimesh:
         """Build a closed watertight triangle mesh of the wall solid (outer, inner, rims).
 
         The outer wall is a height field on a ``(theta, z)`` grid of about ``spacing``
@@ -319,12 +339,12 @@ class ConeCasing:
         azimuth grid (two rows suffice: the cone is ruled). Orientation: normals point out
         of the material.
 
-        :param spacing: grid spacing of the outer wall, m, in [0.0005, 0.1].
+        :param spacing: grid spacing of the outer wall, m, in :data:`MESH_SPACING_RANGE`
+            (None: :data:`DEFAULT_MESH_SPACING`); finer grids follow the features closer.
         :returns: watertight ``trimesh.Trimesh`` in the workpiece frame, m.
         :raises CasingError: on a spacing out of range.
         """
-        if not math.isfinite(spacing) or not 0.0005 <= spacing <= 0.1:
-            raise CasingError(f'mesh spacing must be in [0.0005, 0.1] m, got {spacing}')
+        spacing = mesh_spacing(spacing)
         r_max = float(self.outer_radius(self.height))
         n_theta = max(24, int(math.ceil(2.0 * math.pi * r_max / spacing)))
         theta = np.linspace(-math.pi, math.pi, n_theta, endpoint=False)
@@ -545,20 +565,35 @@ def _nominal_level(resid: np.ndarray, w: np.ndarray, bin_width: float = 2.5e-4,
 class MeshCasing:
     """A real casing given as a mesh, with the cone fitted to it.
 
-    Planning uses the fitted cone (:attr:`cone`); the simulator uses :attr:`mesh`.
+    Planning uses the fitted cone (:attr:`cone`); the simulator uses :meth:`mesh`.
 
-    :param mesh: watertight triangle mesh in the workpiece frame, m.
+    :param wall_mesh: watertight triangle mesh in the workpiece frame, m (the design
+        surface; :meth:`mesh` returns it).
     :param cone: fitted :class:`ConeCasing` (no features).
     :param fit: fit residuals.
     :param path: file it was loaded from ('' if built in memory).
     :param notes: remarks of the loader (units converted, ...).
     """
 
-    mesh: trimesh.Trimesh
+    wall_mesh: trimesh.Trimesh
     cone: ConeCasing
     fit: ConeFit
     path: str = ''
     notes: Tuple[str, ...] = field(default_factory=tuple)
+
+    def mesh(self, spacing: Optional[float] = None) -> trimesh.Trimesh:
+        """Return the wall mesh this casing was built from (the same object on every call).
+
+        The design surface of a mesh casing is its mesh: it is never remeshed, so
+        ``spacing`` is only checked (as for :meth:`ConeCasing.mesh`) and does not change the
+        result.
+
+        :param spacing: m, in :data:`MESH_SPACING_RANGE`, or None.
+        :returns: :attr:`wall_mesh`, workpiece frame, m.
+        :raises CasingError: on a spacing out of range.
+        """
+        mesh_spacing(spacing)
+        return self.wall_mesh
 
     @property
     def bottom_radius(self) -> float:
@@ -653,7 +688,7 @@ class MeshCasing:
         cone = ConeCasing(bottom_radius=fit.bottom_radius, height=fit.height,
                           cone_angle=fit.cone_angle, wall_thickness=fit.wall_thickness,
                           frame_id=frame_id)
-        return cls(mesh=mesh, cone=cone, fit=fit, path=path, notes=tuple(notes))
+        return cls(wall_mesh=mesh, cone=cone, fit=fit, path=path, notes=tuple(notes))
 
     @classmethod
     def from_file(cls, path: str, *, units: str = 'auto',

@@ -455,7 +455,7 @@ def wall_samples(casing: Any, surface: str, spacing: float,
     theta, z = np.asarray(s.theta, float), np.asarray(s.z, float)
     if cone is not casing:
         if scene is None:
-            scene = RayScene(casing.mesh)
+            scene = RayScene(casing.mesh())
         d = -nrm                        # from free space toward the material
         start = pts + 0.05 * nrm
         t, ng = scene.first_hit(start, d, np.full(len(pts), 0.1))
@@ -476,8 +476,7 @@ class SurfaceGrid:
 
     :param casing: ``ConeCasing`` or ``MeshCasing``.
     :param scanner: scanner model (standoff band, fan and sector angles).
-    :param mesh: casing mesh the rays are cast against (default ``casing.mesh(0.005)`` or
-        the mesh casing's mesh).
+    :param mesh: casing mesh the rays are cast against (default ``casing.mesh()``).
     :param spacing: sample spacing, m (1 mm = the report's grid).
     :param surfaces: walls to sample.
     :param max_incidence: largest incidence angle, rad (the laser's 70 deg).
@@ -494,8 +493,7 @@ class SurfaceGrid:
                  field_margin: float = 0.003, hit_tolerance: float = 0.001) -> None:
         """Sample the walls and build the ray scene."""
         if mesh is None:
-            mesh = casing.mesh if not callable(getattr(casing, 'mesh', None)) \
-                else casing.mesh(0.005)
+            mesh = casing.mesh()
         self.casing = casing
         self.scanner = scanner
         self.scene = RayScene(mesh)

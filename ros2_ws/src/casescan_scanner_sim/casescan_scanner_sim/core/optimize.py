@@ -167,7 +167,7 @@ class CellModels:
         from casescan_scanner_sim.core.kinematics import OPWKinematics
         from casescan_scanner_sim.core.tracker import TrackerModel
         from casescan_scanner_sim.core.world import SimWorld
-        mesh = casing.mesh(0.01) if callable(getattr(casing, 'mesh', None)) else casing.mesh
+        mesh = casing.mesh(0.01)
         self.layout = layout
         self.world = SimWorld(layout, mesh)
         self.tracker = TrackerModel(layout.tracker)
