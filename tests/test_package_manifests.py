@@ -32,10 +32,10 @@ EMAIL = re.compile(r'^[A-Za-z0-9._%+-]+@[A-Za-z0-9.-]+\.[A-Za-z]{2,}$')
 
 
 def test_all_packages_present() -> None:
-    """SPEC 3's packages plus the bringup package."""
+    """SPEC 3's packages plus the bringup package and the shared plumbing."""
     assert {p.name for p in PACKAGES} == {
         'casescan_msgs', 'casescan_planner', 'casescan_scanner_sim', 'casescan_io',
-        'casescan_bringup'}
+        'casescan_bringup', 'casescan_common'}
 
 
 @pytest.mark.parametrize('pkg', PACKAGES, ids=[p.name for p in PACKAGES])

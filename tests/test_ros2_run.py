@@ -9,7 +9,7 @@ import signal
 import pytest
 from ament_index_python.packages import get_package_prefix, get_packages_with_prefixes
 
-from conftest import executable_path
+from casescan_common.testing import executable_path
 
 EXECUTABLES = [
     ('casescan_planner', 'planner_node', 'casescan_planner'),
@@ -17,7 +17,7 @@ EXECUTABLES = [
     ('casescan_io', 'io_node', 'casescan_io'),
 ]
 PACKAGES = ['casescan_msgs', 'casescan_planner', 'casescan_scanner_sim', 'casescan_io',
-            'casescan_bringup']
+            'casescan_bringup', 'casescan_common']
 
 
 def test_all_packages_in_ament_index() -> None:

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from conftest import executable_path, ros_environment
+from casescan_common.testing import executable_path, ros_environment
 
 ARGS = ['--casing', 'small', '--surfaces', 'outer', '--point-rate', '20000',
         '--time-scale', '0']

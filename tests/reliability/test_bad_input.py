@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import math
 import os
-import sys
 import time
 from collections import defaultdict
 from pathlib import Path
@@ -18,10 +17,8 @@ from typing import Any, Callable, Iterator
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-import reliability_helpers as rh  # noqa: E402
-from reliability_helpers import no_stray_processes  # noqa: E402,F401
+import support.reliability as rh
+from support.reliability import no_stray_processes  # noqa: F401
 
 TABLE = rh.CaseTable('bad input')
 _print_table = rh.table_fixture(TABLE)

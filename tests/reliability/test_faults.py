@@ -20,17 +20,14 @@ and ``io/scanner/trigger_feedback`` held high after the trigger fell.
 from __future__ import annotations
 
 import json
-import sys
 import time
 from pathlib import Path
 from typing import Any, Callable, Optional
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-import reliability_helpers as rh  # noqa: E402
-from reliability_helpers import no_stray_processes  # noqa: E402,F401
+import support.reliability as rh
+from support.reliability import no_stray_processes  # noqa: F401
 
 TABLE = rh.CaseTable('faults')
 _print_table = rh.table_fixture(TABLE)

@@ -16,7 +16,6 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -24,10 +23,8 @@ from typing import Any
 import pytest
 import yaml
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-import reliability_helpers as rh  # noqa: E402
-from reliability_helpers import no_stray_processes  # noqa: E402,F401
+import support.reliability as rh
+from support.reliability import no_stray_processes  # noqa: F401
 
 TABLE = rh.CaseTable('kill and resume')
 _print_table = rh.table_fixture(TABLE)

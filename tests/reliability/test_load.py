@@ -16,17 +16,14 @@ from __future__ import annotations
 
 import json
 import os
-import sys
 import time
 from pathlib import Path
 from typing import Any
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-import reliability_helpers as rh  # noqa: E402
-from reliability_helpers import no_stray_processes  # noqa: E402,F401
+import support.reliability as rh
+from support.reliability import no_stray_processes  # noqa: F401
 
 TABLE = rh.CaseTable('load')
 _print_table = rh.table_fixture(TABLE)

@@ -2,22 +2,19 @@
 
 Clean means exit code 0 and no ``Traceback`` in the output; the recorder's bag is closed
 (``metadata.yaml`` written) and reads back with every message it wrote. The autouse fixture
-of :mod:`reliability_helpers` fails any test that leaves a node process of this run behind.
+of :mod:`support.reliability` fails any test that leaves a node process of this run behind.
 """
 from __future__ import annotations
 
 import json
 import signal
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-import reliability_helpers as rh  # noqa: E402
-from reliability_helpers import no_stray_processes  # noqa: E402,F401
+import support.reliability as rh
+from support.reliability import no_stray_processes  # noqa: F401
 
 TABLE = rh.CaseTable('shutdown')
 _print_table = rh.table_fixture(TABLE)

@@ -15,6 +15,7 @@ setup(
     ] + [('share/' + PACKAGE + '/' + d, glob(d + '/*')) for d in ('config', 'launch', 'urdf')
          if glob(d + '/*')],
     install_requires=['setuptools'],
+    extras_require={'test': ['pytest']},
     zip_safe=True,
     maintainer='casescan maintainers',
     maintainer_email='maintainers@casescan.dev',

@@ -16,6 +16,7 @@ setup(
     ] + [('share/' + PACKAGE + '/' + d, glob(d + '/*')) for d in ('config', 'launch', 'urdf')
          if glob(d + '/*')],
     install_requires=['setuptools'],
+    extras_require={'test': ['pytest']},
     zip_safe=False,
     maintainer='casescan maintainers',
     maintainer_email='maintainers@casescan.dev',

@@ -25,13 +25,12 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any, Optional
 
-import rclpy
-from rclpy._rclpy_pybind11 import RCLError
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from std_msgs.msg import String
+
+from casescan_common.node import run_node
 
 from .conversions import message_class, qos_of, typestore_for
 from .core.bag import SESSION_TOPICS, BagWriter, TopicSpec
@@ -263,34 +262,21 @@ class RecorderNode(Node):
         return final
 
 
+def _close(node: RecorderNode) -> None:
+    """Close the bag and say what was written and dropped."""
+    final = node.close()
+    lost = sum(final['dropped'].values())
+    print(f"casescan_recorder: closed {final['bag']}: "
+          f"{sum(final['written'].values())} messages written, {lost} dropped", file=sys.stderr)
+
+
 def main(args: Optional[list[str]] = None) -> int:
-    """Run the recorder until SIGINT/SIGTERM; close the bag on the way out."""
-    rclpy.init(args=args)
-    node: Optional[RecorderNode] = None
-    code = 0
-    try:
-        node = RecorderNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RCLError:
-        # A signal can shut the context down while the executor builds its wait set;
-        # that is a clean stop. With the context still valid it is a real error.
-        if rclpy.ok():
-            raise
-    except BringupError as exc:
-        print(f'casescan_recorder: error: {exc}', file=sys.stderr)
-        code = 1
-    finally:
-        if node is not None:
-            final = node.close()
-            lost = sum(final['dropped'].values())
-            print(f"casescan_recorder: closed {final['bag']}: "
-                  f"{sum(final['written'].values())} messages written, {lost} dropped",
-                  file=sys.stderr)
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    """Run the recorder until SIGINT/SIGTERM; close the bag on the way out.
+
+    :returns: exit code 0, or 1 when the bag cannot be created or the topics are bad.
+    """
+    return run_node(RecorderNode, label='casescan_recorder', errors=(BringupError,),
+                    error_prefix='error: ', close=_close, args=args)
 
 
 if __name__ == '__main__':

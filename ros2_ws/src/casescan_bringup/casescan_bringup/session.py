@@ -19,13 +19,15 @@ import argparse
 import json
 import os
 import signal
-import subprocess
 import sys
 import time
-from collections import deque
 from datetime import datetime
 from pathlib import Path
 from typing import Any, Callable, Optional, Sequence
+
+from casescan_common.core.processes import ChildProcess
+from casescan_common.core.ros_args import param_arg, ros_args
+from casescan_common.executables import ExecutableNotFound, executable_path
 
 from .core.sessionconf import casing_parameters, load_config, progress_line
 from .errors import BringupError, SessionError, SimulatorDied
@@ -52,22 +54,17 @@ def executable(package: str, name: str) -> Path:
 
     :raises SessionError: when the package or the executable is not installed.
     """
-    from ament_index_python.packages import PackageNotFoundError, get_package_prefix
-
     try:
-        path = Path(get_package_prefix(package)) / 'lib' / package / name
-    except PackageNotFoundError:
-        raise SessionError(f'package {package!r} is not installed (not in the ament index); '
-                           'build the workspace and source it') from None
-    if not os.access(path, os.X_OK):
-        raise SessionError(f'{package} has no executable {name!r} ({path})')
-    return path
+        return executable_path(package, name)
+    except ExecutableNotFound as exc:
+        raise SessionError(str(exc)) from None
 
 
-class Child:
-    """A node process with its output in a log file.
+class Child(ChildProcess):
+    """A node process of the session with its output in a log file.
 
-    :param label: short name for messages.
+    :param label: short name for messages (``recorder``, ``io``, ``sim``, ``planner``).
+    :param node_name: its node name (without namespace).
     :param argv: command line.
     :param env: environment.
     :param log: log file path.
@@ -78,39 +75,7 @@ class Child:
         """Start the process."""
         self.label = label
         self.node_name = node_name
-        self.argv = argv
-        self.log = log
-        self._handle = open(log, 'wb')
-        self.proc = subprocess.Popen(argv, env=env, stdout=self._handle,
-                                     stderr=subprocess.STDOUT, start_new_session=True)
-
-    def running(self) -> bool:
-        """Whether the process is alive."""
-        return self.proc.poll() is None
-
-    def tail(self, lines: int = 15) -> str:
-        """Last lines of its output."""
-        self._handle.flush()
-        try:
-            text = self.log.read_text(errors='replace')
-        except OSError:
-            return ''
-        return '\n'.join(deque(text.splitlines(), maxlen=lines))
-
-    def stop(self, timeout: float) -> int:
-        """SIGTERM, wait, SIGKILL after ``timeout``; return the exit code."""
-        if self.running():
-            try:
-                self.proc.send_signal(signal.SIGTERM)
-            except ProcessLookupError:
-                pass
-            try:
-                self.proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                os.killpg(self.proc.pid, signal.SIGKILL)
-                self.proc.wait(5)
-        self._handle.close()
-        return self.proc.returncode
+        super().__init__(argv, env, log)
 
 
 class Session:
@@ -211,17 +176,14 @@ class Session:
         logs = self.out / 'logs'
         logs.mkdir(parents=True, exist_ok=True)
         casing = casing_parameters(self.config)
-        recorder = [str(executable('casescan_bringup', 'recorder')), '--ros-args',
-                    '-r', f'__ns:={self.ns}', '-p', f'bag_path:={self.bag}',
-                    '-p', f"flush_period:={float(self.s['recorder']['flush_period'])}"]
+        recorder = [str(executable('casescan_bringup', 'recorder')), *ros_args(
+            namespace=self.ns, params={'bag_path': str(self.bag),
+                                       'flush_period': float(self.s['recorder']['flush_period'])})]
         self.children.append(Child('recorder', 'casescan_recorder', recorder, self.env(),
                                    logs / 'recorder.log'))
-        sim_params = [
-            f"time_scale:={float(self.s['time_scale'])}",
-            f"point_rate:={float(self.s['point_rate'])}",
-            *(f'casing.{k}:={v!r}' if isinstance(v, float) else
-              f"casing.{k}:={'true' if v else 'false'}" if isinstance(v, bool) else
-              f"casing.{k}:='{v}'" for k, v in casing.items())]
+        sim_params = {'time_scale': float(self.s['time_scale']),
+                      'point_rate': float(self.s['point_rate']),
+                      **{f'casing.{k}': v for k, v in casing.items()}}
         extra = {'sim': sim_params}
         for key in ('io', 'sim', 'planner'):
             spec = self.s['nodes'][key]
@@ -230,8 +192,8 @@ class Session:
             params_file = config_dir / spec.get('params_file', '')
             if spec.get('params_file') and params_file.is_file():
                 argv += ['--params-file', str(params_file)]
-            for p in extra.get(key, []):
-                argv += ['-p', p]
+            for name, value in extra.get(key, {}).items():
+                argv += ['-p', param_arg(name, value)]
             self.children.append(Child(key, spec['name'], argv, self.env(),
                                        logs / f'{key}.log'))
         (self.out / 'pids.json').write_text(json.dumps({c.label: c.proc.pid
@@ -243,7 +205,7 @@ class Session:
         codes: dict[str, int] = {}
         timeout = float(self.s['stop_timeout'])
         for child in self.children:  # recorder is first
-            codes[child.label] = child.stop(timeout)
+            codes[child.label] = child.stop(timeout=timeout)
         return codes
 
     # ---------------------------------------------------------------- ROS side
@@ -515,7 +477,7 @@ class Session:
         index = next(i for i, c in enumerate(self.children) if c.label == 'sim')
         old = self.children[index]
         lowest = [self._points_publishers()]
-        old.stop(1.0)
+        old.stop(timeout=1.0)
         log = old.log.with_name(f'sim.restart{len(self.runs)}.log')
         since = time.time()
         self.children[index] = Child('sim', old.node_name, old.argv, self.env(), log)

@@ -9,7 +9,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
@@ -105,7 +104,7 @@ def test_recorder_records_everything_and_closes_on_sigterm(launch_node, ros_node
 
 
 def test_sigkill_leaves_a_bag_readable_up_to_the_last_flush(ros_node, tmp_path):
-    from conftest import NodeProcess, executable_path, ros_environment
+    from casescan_common.testing import NodeProcess, executable_path, ros_environment
 
     from casescan_bringup.core.report import load_session
 
@@ -139,7 +138,7 @@ def test_sigkill_leaves_a_bag_readable_up_to_the_last_flush(ros_node, tmp_path):
 
 
 def test_bad_configuration_exits_non_zero_with_a_message(tmp_path):
-    from conftest import executable_path, ros_environment
+    from casescan_common.testing import executable_path, ros_environment
 
     argv = [str(executable_path('casescan_bringup', 'recorder')), '--ros-args', '-p',
             f'bag_path:={tmp_path / "b"}', '-p', 'topics:=[a, b]', '-p',
@@ -154,11 +153,3 @@ def test_bad_configuration_exits_non_zero_with_a_message(tmp_path):
     out = subprocess.run(argv, env=ros_environment(), capture_output=True, text=True,
                          timeout=30)
     assert out.returncode == 1 and 'nope_msgs/msg/X' in out.stderr
-
-
-@pytest.fixture(autouse=True)
-def _root_on_path():
-    root = str(Path(__file__).resolve().parents[4])
-    if root not in sys.path:
-        sys.path.insert(0, root)
-    yield

@@ -8,27 +8,24 @@ a remote Modbus/TCP module instead of the ``io/robot|tracker|safety/*`` topics.
 """
 from __future__ import annotations
 
-import signal
 import sys
 import threading
 from typing import Any, Dict, List, Optional
 
-import rclpy
-from rclpy._rclpy_pybind11 import RCLError
 from rcl_interfaces.msg import (
     FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult)
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from rclpy.timer import Timer
 from std_msgs.msg import Bool
 from std_srvs.srv import SetBool, Trigger
 
 from casescan_msgs.msg import IoEvent, IoState
 from casescan_msgs.srv import InjectFault
+
+from casescan_common.node import run_node
 
 from casescan_io.conversions import event_to_msg, image_to_msg
 from casescan_io.core.iomodule import CONFIG_LIMITS, TRACKING_LOSS_MODES, IoConfig, IoModule
@@ -355,30 +352,9 @@ def main(args: Optional[List[str]] = None) -> int:
 
     :returns: process exit code: 0, or 2 when the start-up parameters are invalid.
     """
-    # rclpy's handlers for SIGINT *and* SIGTERM shut the context down and wake the executor.
-    signal.signal(signal.SIGINT, signal.default_int_handler)
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.ALL)
-    node: Optional[IoNode] = None
-    code = 0
-    try:
-        node = IoNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RCLError:
-        # A signal can shut the context down while the executor builds its wait set;
-        # that is a clean stop. With the context still valid it is a real error.
-        if rclpy.ok():
-            raise
-    except (IoError, ParameterException) as exc:
-        print(f'casescan_io: invalid parameters: {exc}', file=sys.stderr)
-        code = 2
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return run_node(IoNode, label='casescan_io', errors=(IoError, ParameterException),
+                    error_code=2, error_prefix='invalid parameters: ', close=IoNode.close,
+                    args=args)
 
 
 if __name__ == '__main__':

@@ -18,19 +18,17 @@ import math
 import sys
 from typing import Any, Dict, List, Optional, Tuple
 
-import rclpy
-from rclpy._rclpy_pybind11 import RCLError
 from casescan_msgs.msg import ScanPlan as ScanPlanMsg
 from casescan_msgs.srv import PlanScan
 from geometry_msgs.msg import PoseArray
 from rcl_interfaces.msg import (FloatingPointRange, ParameterDescriptor, ParameterType,
                                 SetParametersResult)
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.signals import SignalHandlerOptions
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from visualization_msgs.msg import MarkerArray
+
+from casescan_common.node import run_node
 
 from casescan_planner.conversions import (casing_from_msg, casing_msg_is_empty,
                                           options_from_request, plan_markers,
@@ -274,33 +272,13 @@ class PlannerNode(Node):
         return response
 
 
-def main(args: Optional[List[str]] = None) -> None:
-    """Run the planner node until SIGINT / SIGTERM; exit code 0 on a clean stop."""
-    # rclpy's own handlers (SignalHandlerOptions.ALL) turn SIGINT and SIGTERM into a context
-    # shutdown, which ends spin() with ExternalShutdownException (or KeyboardInterrupt).
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.ALL)
-    node: Optional[PlannerNode] = None
-    code = 0
-    try:
-        node = PlannerNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RCLError:
-        # A signal can shut the context down while the executor builds its wait set;
-        # that is a clean stop. With the context still valid it is a real error.
-        if rclpy.ok():
-            raise
-    except PlannerError as exc:
-        print(f'casescan_planner: {exc}', file=sys.stderr)
-        code = 1
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    if code:
-        sys.exit(code)
+def main(args: Optional[List[str]] = None) -> int:
+    """Run the planner node until SIGINT / SIGTERM.
+
+    :returns: exit code 0 on a clean stop, 1 when the start-up parameters cannot be planned.
+    """
+    return run_node(PlannerNode, label='casescan_planner', errors=(PlannerError,), args=args)
 
 
 if __name__ == '__main__':
-    main()
+    sys.exit(main())

@@ -11,12 +11,12 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 import threading
 import time
 from typing import Any, List, Optional
 
 import numpy as np
-import rclpy
 from casescan_msgs.action import ExecuteScan
 from casescan_msgs.msg import IoState, ScanPlan, ScanProgress
 from geometry_msgs.msg import PoseArray, PoseStamped
@@ -24,7 +24,7 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
                                 SetParametersResult)
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -33,6 +33,7 @@ from sensor_msgs.msg import JointState, PointCloud2
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
+from casescan_common.node import run_node
 from casescan_planner.core import transforms as tf
 from casescan_planner.core.kinds import SCAN
 from casescan_scanner_sim import conversions as cv
@@ -743,30 +744,14 @@ class ScannerSimNode(Node):
             self._sim = None
 
 
-def main(args: Optional[list] = None) -> None:
-    """Entry point of ``ros2 run casescan_scanner_sim scanner_sim_node``."""
-    rclpy.init(args=args)
-    node: Optional[ScannerSimNode] = None
-    executor = MultiThreadedExecutor(num_threads=4)
-    try:
-        node = ScannerSimNode()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception:  # noqa: BLE001
-        # rclpy's SIGTERM handler shuts the context down; a wait set being built at that
-        # moment fails with RCLError: that is the signal, not an error
-        if rclpy.ok():
-            raise
-    finally:
-        if node is not None:
-            node.shutdown()
-        executor.shutdown(timeout_sec=1.0)
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+def main(args: Optional[list] = None) -> int:
+    """Entry point of ``ros2 run casescan_scanner_sim scanner_sim_node``.
+
+    :returns: exit code 0 after SIGINT / SIGTERM.
+    """
+    return run_node(ScannerSimNode, label=NODE_NAME, close=ScannerSimNode.shutdown,
+                    executor=lambda: MultiThreadedExecutor(num_threads=4), args=args)
 
 
 if __name__ == '__main__':
-    main()
+    sys.exit(main())

@@ -1,10 +1,11 @@
 """Helpers of the reliability suite: node stacks, parameter services, bags, process checks.
 
-Conftest-free on purpose: the test modules import it (``sys.path`` is extended by them) and
-pick up the fixtures defined here by importing them. Everything that starts a process goes
-through :class:`conftest.NodeProcess` (own session, default signal dispositions, output
-collected), and :func:`our_node_processes` finds every node process of this test run by its
-``ROS_DOMAIN_ID``, so concurrent test runs on the same machine never count as strays.
+The test modules import it (``import support.reliability as rh``; ``tests`` is on the
+pytest ``pythonpath``) and pick up the fixtures defined here by importing them. Everything
+that starts a process goes through :class:`casescan_common.testing.NodeProcess` (own
+session, default signal dispositions, output collected), and :func:`our_node_processes`
+finds every node process of this test run by its ``ROS_DOMAIN_ID``, so concurrent test
+runs on the same machine never count as strays.
 """
 from __future__ import annotations
 
@@ -19,7 +20,9 @@ from typing import Any, Callable, Iterator, Optional, Sequence
 import numpy as np
 import pytest
 
-from conftest import NodeProcess, RosTestNode, _param_arg, executable_path, ros_environment
+from casescan_common.testing import (NodeProcess, RosTestNode, executable_path,  # noqa: F401
+                                     ros_environment)
+from casescan_common.testing import start_node as start_executable
 
 ROOT = Path(__file__).resolve().parents[2]
 INSTALL = ROOT / 'ros2_ws' / 'install'
@@ -58,8 +61,9 @@ def our_node_processes() -> dict[int, str]:
     """Node processes of this test run that are still alive.
 
     A process counts when its command line names ``<repo>/ros2_ws/install/`` and its
-    environment carries this run's ``ROS_DOMAIN_ID`` (claimed exclusively by the root
-    conftest), so processes of concurrent runs are never counted.
+    environment carries this run's ``ROS_DOMAIN_ID`` (claimed exclusively by
+    :func:`casescan_common.testing.claim_domain`), so processes of concurrent runs are never
+    counted.
 
     :returns: pid -> command line.
     """
@@ -123,13 +127,8 @@ def start_node(key: str, *, namespace: str = '', params: Optional[dict[str, Any]
     :returns: the process.
     """
     package, exe, _ = NODES[key]
-    argv = [str(executable_path(package, exe)), '--ros-args']
-    if namespace:
-        argv += ['-r', f'__ns:={namespace}']
-    for name, value in (params or {}).items():
-        argv += ['-p', _param_arg(name, value)]
-    argv += list(ros_args)
-    return NodeProcess(argv, ros_environment())
+    return start_executable(package, exe, namespace=namespace, params=params,
+                            ros_args_extra=ros_args)
 
 
 def node_fqn(key: str, namespace: str = '') -> str:

@@ -1,0 +1,53 @@
+"""The one node ``main()``: SIGINT and SIGTERM end a node with 0, start-up errors with its code."""
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from casescan_common.core.processes import ChildProcess
+from casescan_common.testing import ros_environment
+
+NODE = '''
+import sys
+from rclpy.node import Node
+from casescan_common.node import run_node
+
+class Boom(ValueError):
+    pass
+
+class Probe(Node):
+    def __init__(self):
+        super().__init__('casescan_main_probe')
+        if sys.argv[1] == 'fail':
+            raise Boom('bad start-up value')
+        self.create_timer(0.05, lambda: print('spinning', flush=True))
+
+def close(node):
+    print('closed', node.get_name(), flush=True)
+
+sys.exit(run_node(Probe, label='probe', errors=(Boom,), error_code=4, error_prefix='bad: ',
+                  close=close, args=sys.argv[:1]))
+'''
+
+
+@pytest.mark.parametrize('sig', [signal.SIGTERM, signal.SIGINT], ids=['SIGTERM', 'SIGINT'])
+def test_signal_ends_the_node_cleanly(sig) -> None:
+    child = ChildProcess([sys.executable, '-c', NODE, 'run'], ros_environment())
+    end = time.monotonic() + 30
+    while 'spinning' not in child.output():
+        assert child.running() and time.monotonic() < end, child.output()
+        time.sleep(0.05)
+    assert child.stop(sig, timeout=10.0) == 0, child.output()
+    assert 'closed casescan_main_probe' in child.output()
+    assert 'Traceback' not in child.output()
+
+
+def test_start_up_error_gives_its_exit_code_and_one_line() -> None:
+    out = subprocess.run([sys.executable, '-c', NODE, 'fail'], env=ros_environment(),
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 4
+    assert out.stderr.strip() == 'probe: bad: bad start-up value'

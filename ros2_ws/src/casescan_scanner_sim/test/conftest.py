@@ -1,0 +1,2 @@
+"""pytest set-up of the casescan_scanner_sim tests (also under ``colcon test``)."""
+from casescan_common.testing.plugin import *  # noqa: F401,F403
