@@ -28,6 +28,11 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from casescan_scanner_sim.core import coverage_estimate as ce
+from casescan_scanner_sim.core.cell_check import CellModels
+from casescan_scanner_sim.core.motion import program_duration
+from casescan_scanner_sim.core.occlusion import RingOcclusion, ring_occlusion, \
+    tracker_in_workpiece
+from casescan_scanner_sim.core.plan_samples import plan_yaw
 
 
 @dataclass
@@ -93,12 +98,11 @@ def evaluate(name: str, plan: Any, yaw: np.ndarray, layout: Any, grid: ce.Surfac
     :param yaw: positioner yaw per pose, rad.
     :param layout: cell layout.
     :param grid: surface grid.
-    :param models: :class:`~.core.optimize.CellModels`.
+    :param models: :class:`~.core.cell_check.CellModels`.
     :param full: run the executor too.
     :param full_spacing: design-sample spacing of the executor's coverage, m.
     :returns: the row.
     """
-    from casescan_scanner_sim.core.optimize import program_duration
     planned = replace(plan, positioner_yaw=np.asarray(yaw, dtype=float))
     est = ce.estimate_coverage(planned, layout, grid, models.world, models.tracker,
                                models.kin)
@@ -257,7 +261,7 @@ def tradeoff(configs: Sequence[Tuple[str, Dict[str, Any]]] = TRADEOFF_CONFIGS,
     layout = layout or default_cell()
     casing = casing or paper_casing(with_features=True)
     scanner = paper_scanner()
-    models = op.CellModels(casing, layout)
+    models = CellModels(casing, layout)
     out: List[Dict[str, Any]] = []
     try:
         grid = ce.SurfaceGrid(casing, scanner, spacing=spacing)
@@ -270,7 +274,7 @@ def tradeoff(configs: Sequence[Tuple[str, Dict[str, Any]]] = TRADEOFF_CONFIGS,
                                        models.kin)
             row: Dict[str, Any] = dict(
                 label=label, options=dict(overrides), path=float(plan.path_length),
-                postures=int(plan.posture_count), simulated=op.program_duration(plan),
+                postures=int(plan.posture_count), simulated=program_duration(plan),
                 verified=bool(rep.verified), turns=int(rep.positioner_turns),
                 estimate={s: w.rate for s, w in est.walls.items()}, full={})
             for d in delays:
@@ -374,7 +378,7 @@ def write_tradeoff_png(rows: Sequence[Dict[str, Any]], paper_time: float, path: 
     return path
 
 
-def first_estimate(plan: Any, layout: Any, mesh: Any) -> List[ce.RingOcclusion]:
+def first_estimate(plan: Any, layout: Any, mesh: Any) -> List[RingOcclusion]:
     """Issue's first estimate in a cell: casing fixed at yaw 0, tracker of the layout.
 
     :param plan: core scan plan.
@@ -382,7 +386,7 @@ def first_estimate(plan: Any, layout: Any, mesh: Any) -> List[ce.RingOcclusion]:
     :param mesh: casing mesh.
     :returns: per ring.
     """
-    return ce.ring_occlusion(plan, mesh, ce.tracker_in_workpiece(layout, 0.0))
+    return ring_occlusion(plan, mesh, tracker_in_workpiece(layout, 0.0))
 
 
 def compare(full: bool = False, spacing: float = 0.002, layout: Any = None,
@@ -403,7 +407,7 @@ def compare(full: bool = False, spacing: float = 0.002, layout: Any = None,
     layout = layout or default_cell()
     casing = casing or paper_casing(with_features=True)
     scanner = paper_scanner()
-    models = op.CellModels(casing, layout)
+    models = CellModels(casing, layout)
     try:
         grid = ce.SurfaceGrid(casing, scanner, spacing=spacing)
         paper = plan_scan(casing, scanner, paper_options(4, surfaces='both'))
@@ -414,11 +418,11 @@ def compare(full: bool = False, spacing: float = 0.002, layout: Any = None,
                                models=models, report=rep)
         t_opt = time.time() - t0
         rows = [
-            evaluate('paper, casing fixed', paper, ce.plan_yaw(paper, layout, 'fixed'), layout,
+            evaluate('paper, casing fixed', paper, plan_yaw(paper, layout, 'fixed'), layout,
                      grid, models, full),
-            evaluate('paper, follow', paper, ce.plan_yaw(paper, layout, 'follow'), layout,
+            evaluate('paper, follow', paper, plan_yaw(paper, layout, 'follow'), layout,
                      grid, models, full),
-            evaluate('model, follow', model, ce.plan_yaw(model, layout, 'follow'), layout,
+            evaluate('model, follow', model, plan_yaw(model, layout, 'follow'), layout,
                      grid, models, full),
             evaluate('optimized', opt, opt.positioner_yaw, layout, grid, models, full),
         ]

@@ -21,6 +21,10 @@ class WorldError(SimError):
     """Failure to build or use the PyBullet world (missing URDF, bad mesh, closed world)."""
 
 
+class RayCastError(SimError):
+    """A mesh cannot be put into a ray-casting scene (no faces, bad shapes, bad indices)."""
+
+
 class ReachError(SimError):
     """Bad input to the reachability checker (pose array shape, yaw length, ...)."""
 
@@ -38,7 +42,7 @@ class ExecutionError(SimError):
 
 
 class CoverageEstimateError(SimError):
-    """Bad input to the coverage estimate (empty mesh, bad step, unknown positioner mode)."""
+    """Bad input to the coverage estimate or the plan sampling (step, positioner mode)."""
 
 
 class LaserError(SimError, ValueError):

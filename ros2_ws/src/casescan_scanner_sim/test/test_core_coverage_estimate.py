@@ -1,4 +1,4 @@
-"""Tests of casescan_scanner_sim.core.coverage_estimate (first estimate, fast coverage).
+"""Tests of casescan_scanner_sim.core.coverage_estimate (fast coverage estimate).
 
 The estimate is validated against the frame-by-frame executor on a short plan: both must
 agree on the reconstruction rate of the patch the plan scans.
@@ -16,9 +16,9 @@ from casescan_planner.core.scanner import paper_scanner
 from casescan_scanner_sim.core import coverage_estimate as ce
 from casescan_scanner_sim.core import executor as ex
 from casescan_scanner_sim.core.cell import default_cell
+from casescan_scanner_sim.core.cell_check import CellModels
 from casescan_scanner_sim.core.laser import LaserScanner
-from casescan_scanner_sim.core.optimize import CellModels
-from casescan_scanner_sim.errors import CoverageEstimateError
+from casescan_scanner_sim.core.plan_samples import plan_yaw
 
 CASING = paper_casing(with_features=True)
 SCANNER = paper_scanner()
@@ -39,37 +39,6 @@ def models():
     m = CellModels(CASING, default_cell())
     yield m
     m.close()
-
-
-def test_first_estimate_default_cell_hides_a_quarter_of_the_lower_rings(paper_plan, mesh):
-    """Issue 8: 25-30 % of the lower rings' positions hidden by the casing itself."""
-    occ = ce.ring_occlusion(paper_plan, mesh, ce.tracker_in_workpiece(default_cell()))
-    outer = [o for o in occ if o.surface == 'outer']
-    lower = [o.hidden for o in outer[:2]]
-    assert 0.25 <= float(np.mean(lower)) <= 0.30, lower
-    assert all(0.2 <= h <= 0.35 for h in lower), lower
-    assert outer[-1].hidden < 0.05            # the top ring is seen over the casing
-    assert all(o.positions > 100 for o in occ)
-
-
-def test_occlusion_grows_as_the_tracker_comes_down(paper_plan, mesh):
-    rows = ce.occlusion_sweep(paper_plan, mesh, default_cell(), [2.5], [1.5, 3.5],
-                              [math.radians(130.0)], step=0.05)
-    low, high = rows[0][3], rows[1][3]
-    assert low[2] > high[2]                   # top outer ring: hidden only from low down
-    assert low[3] > high[3]                   # lowest inner ring: seen only from high up
-
-
-def test_scan_move_samples_cover_scan_moves_only(paper_plan):
-    s = ce.scan_move_samples(paper_plan, step=0.02)
-    assert len(s) > 1000
-    assert np.all(paper_plan.kinds[s.pose_index] == 0)
-    assert set(np.unique(s.ring)) == set(range(6))
-    assert np.all(s.surface[s.ring >= 3] == 1)
-    with pytest.raises(CoverageEstimateError):
-        ce.scan_move_samples(paper_plan, step=0.0)
-    with pytest.raises(CoverageEstimateError):
-        ce.plan_yaw(paper_plan, default_cell(), 'spin')
 
 
 def test_window_selects_the_patch(mesh):
@@ -105,7 +74,7 @@ def test_estimate_matches_executor_on_a_short_plan(models, mesh):
     layout = models.layout
     plan = plan_scan(CASING, SCANNER, paper_options(4, surfaces='outer'))
     n = 16                                  # approach + 7 sides of ring 0
-    yaw = ce.plan_yaw(plan, layout, 'follow')
+    yaw = plan_yaw(plan, layout, 'follow')
     short = replace(plan, positions=plan.positions[:n], quaternions=plan.quaternions[:n],
                     kinds=plan.kinds[:n], trigger=plan.trigger[:n],
                     ring_index=plan.ring_index[:n], positioner_yaw=yaw[:n],

@@ -216,23 +216,6 @@ def test_bad_plans_rejected(change, match):
         mo.MotionProgram(_Plan(**base))
 
 
-def test_joint_speed_check_flags_fast_joint():
-    prog = mo.MotionProgram(_square_plan(0.3))
-
-    def joints_of(sample, q_prev):
-        # a fake robot whose joint 0 is the x coordinate scaled by 100 rad/m
-        q = np.zeros(6)
-        q[0] = 100.0 * sample.pose[0, 3]
-        return q
-
-    limits = np.radians([110, 110, 110, 190, 150, 210])
-    violations, vmax, missing = mo.check_joint_speeds(prog, joints_of, limits, 60.0)
-    assert not missing
-    # 0.04 m/s * 100 = 4 rad/s > 1.92 rad/s during the x scan moves only
-    assert violations and {v.joint for v in violations} == {0}
-    assert vmax[0] == pytest.approx(4.0, rel=0.02)
-
-
 def test_paper_plan_duration_close_to_eq18():
     from casescan_planner.core.casing import paper_casing
     from casescan_planner.core.plan import plan_scan

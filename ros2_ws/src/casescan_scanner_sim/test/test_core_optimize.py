@@ -17,6 +17,9 @@ from casescan_planner.errors import PlanningError
 from casescan_scanner_sim.core import coverage_estimate as ce
 from casescan_scanner_sim.core import optimize as op
 from casescan_scanner_sim.core.cell import default_cell
+from casescan_scanner_sim.core.cell_check import CellModels
+from casescan_scanner_sim.core.motion import program_duration
+from casescan_scanner_sim.core.plan_samples import plan_yaw
 
 SCANNER = paper_scanner()
 FAST = op.OptimizeOptions(window_step=math.radians(15.0), sector_modes=('side',),
@@ -25,7 +28,7 @@ FAST = op.OptimizeOptions(window_step=math.radians(15.0), sector_modes=('side',)
 
 def _check(casing, opts, spacing, goal, step=0.05):
     layout = default_cell()
-    models = op.CellModels(casing, layout)
+    models = CellModels(casing, layout)
     try:
         rep = op.OptimizeReport()
         plan = op.optimize_plan(casing, SCANNER, layout, PlanOptions(surfaces='both'),
@@ -61,10 +64,9 @@ def test_paper_casing_meets_the_goal():
     casing = paper_casing(with_features=True)
     plan, rep = _check(casing, FAST, 0.004, 0.995, step=0.03)
     paper = plan_scan(casing, SCANNER, paper_options(4, surfaces='both'))
-    follow = ce.plan_yaw(paper, default_cell(), 'follow')
+    follow = plan_yaw(paper, default_cell(), 'follow')
     from dataclasses import replace
-    assert op.program_duration(plan) <= op.program_duration(replace(paper,
-                                                                    positioner_yaw=follow))
+    assert program_duration(plan) <= program_duration(replace(paper, positioner_yaw=follow))
     assert plan.posture_count < paper.posture_count
     assert plan.estimated_duration < paper.estimated_duration
     assert rep.mode == 'side' and rep.positioner_turns > len(plan.rings)
@@ -115,7 +117,7 @@ def test_inner_options_verified_and_cover_at_least_as_much():
     """Issue 8 options: extra sides and the inner standoff give verified plans, no worse."""
     casing = paper_casing(with_features=True)
     layout = default_cell()
-    models = op.CellModels(casing, layout)
+    models = CellModels(casing, layout)
     configs = {'before': dict(standoff_inner=0.0, extra_sides_inner=0),
                'sides': dict(standoff_inner=0.0, extra_sides_inner=2),
                'aw': dict(standoff_inner=0.25, extra_sides_inner=0)}
@@ -133,7 +135,7 @@ def test_inner_options_verified_and_cover_at_least_as_much():
             assert ok and np.all(masks.robot_ok), (name, failures)
             est = ce.estimate_coverage(plan, layout, grid, models.world, models.tracker,
                                        models.kin, step=0.04)
-            out[name] = (plan, est.walls['inner'].rate, op.program_duration(plan))
+            out[name] = (plan, est.walls['inner'].rate, program_duration(plan))
     finally:
         models.close()
     before, sides, aw = out['before'], out['sides'], out['aw']

@@ -6,14 +6,15 @@ and if not, why" is needed in seconds. It works on the design-surface grid of th
 (:meth:`ConeCasing.sample_surface`, 1 mm by default) and on the scanner poses sampled
 along the plan's scan moves (``step`` apart):
 
-1. **Cell masks** (:func:`cell_masks`): at every sampled pose the robot joints (IK nearest
-   to the previous joints, as the executor does), collisions (``SimWorld``), and tracking
+1. **Cell masks** (:func:`~.cell_check.cell_masks`): at every sampled pose
+   (:func:`~.plan_samples.scan_move_samples`) the robot joints (IK nearest to the previous
+   joints, as the executor does), collisions (``SimWorld``), and tracking
    (:class:`~.tracker.TrackerModel` with the robot at those joints).
-2. **Surface visibility** (:class:`SurfaceGrid`): a sample is seen from a pose when it is
-   inside the laser field (``|x/z| <= tan(fan/2)``, ``|y/z| <= tan(sector/2)``, scanner
-   frame), its depth lies in the band, the incidence is at most ``max_incidence``, the
-   laser ray reaches it first (Embree closest hit) and both stereo cameras see the hit
-   point (Embree occlusion) - the filters of :class:`~.laser.LaserScanner`.
+2. **Surface visibility** (:class:`SurfaceGrid`): a sample is seen from a pose by the rules
+   of the laser (:mod:`.visibility`, the same rules and defaults as
+   :class:`~.laser.LaserScanner`): inside the field and the depth band, incidence at most
+   ``max_incidence``, the laser ray reaches it first (Embree closest hit) and both stereo
+   cameras see the hit point (Embree occlusion).
 3. A sample is *covered* when it is seen from at least one pose that is reachable,
    collision-free and tracked. Every uncovered sample gets the furthest level it reached,
    which names the loss: ``field`` (never in a field/band: rims, gaps between rings),
@@ -25,9 +26,9 @@ The laser at full rate lays several rays per mm^2 on every patch it sweeps (60,0
 the field passes a point in ``0.25 m / v`` = 6 s), so "seen from a sampled pose" stands for
 "a measured point within 1 mm" except within a few mm of a field edge; ``field_margin``
 shrinks the field by that much. :func:`line_of_sight_exclusion` finds the samples no
-admissible scanner pose can see at all (excluded from the rate and reported apart), and
-:func:`ring_occlusion` is the first estimate of the issue: straight lines from the tracker
-to the scanner positions of each ring, against the casing mesh only.
+admissible scanner pose can see at all (excluded from the rate and reported apart). The
+first estimate of tracking losses (the casing alone between tracker and scanner) is
+:mod:`.occlusion`.
 
 Frames: poses and samples in the workpiece frame, the cell in the world frame; m, rad.
 """
@@ -35,342 +36,19 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Dict, List, Optional, Sequence
 
 import numpy as np
-from embreex import rtcore_scene
-from embreex.mesh_construction import TriangleMesh
 
-from casescan_planner.core import transforms as tf
-from casescan_planner.core.kinds import SCAN, SURFACES, surface_code, surface_name
-from casescan_scanner_sim.errors import CoverageEstimateError
+from casescan_planner.core.kinds import SURFACES, surface_name
+from casescan_scanner_sim.core import visibility as vis
+from casescan_scanner_sim.core.cell_check import CellMasks, cell_masks
+from casescan_scanner_sim.core.plan_samples import ScanSamples, plan_yaw, scan_move_samples
+from casescan_scanner_sim.core.raycast import RayScene
 
 #: Levels a design sample reaches (see the module docstring), in order.
 LEVEL_NAMES = ('field', 'shadow', 'robot', 'tracker', 'covered')
 FIELD, SHADOW, ROBOT, TRACKER, COVERED = range(5)
-
-
-# ---------------------------------------------------------------------- ray casting
-class RayScene:
-    """Embree scene of one mesh (workpiece frame) with closest-hit and occlusion queries.
-
-    :param mesh: triangle mesh with ``vertices (V, 3)`` and ``faces (F, 3)``, m.
-    :raises CoverageEstimateError: on an empty mesh.
-    """
-
-    def __init__(self, mesh: Any) -> None:
-        """Build the scene and commit its BVH."""
-        v = np.ascontiguousarray(getattr(mesh, 'vertices', np.zeros((0, 3))), dtype=np.float32)
-        f = np.ascontiguousarray(getattr(mesh, 'faces', np.zeros((0, 3))), dtype=np.int32)
-        if v.ndim != 2 or len(f) == 0:
-            raise CoverageEstimateError('the casing mesh is empty')
-        self._scene = rtcore_scene.EmbreeScene()
-        self._geom = TriangleMesh(self._scene, v, f)
-        self._scene.run(np.zeros((1, 3), np.float32), np.array([[0, 0, 1.0]], np.float32))
-
-    def first_hit(self, origins: np.ndarray, directions: np.ndarray, tmax: np.ndarray
-                  ) -> Tuple[np.ndarray, np.ndarray]:
-        """Closest hit along each ray.
-
-        :param origins: ``(N, 3)`` m.
-        :param directions: ``(N, 3)`` unit directions.
-        :param tmax: ``(N,)`` largest distance, m.
-        :returns: ``(t (N,) with inf on a miss, geometric normal (N, 3) unnormalised)``.
-        """
-        if len(origins) == 0:
-            return np.zeros(0), np.zeros((0, 3))
-        res = self._scene.run(np.ascontiguousarray(origins, np.float32),
-                              np.ascontiguousarray(directions, np.float32),
-                              dists=np.ascontiguousarray(tmax, np.float32), output=1)
-        t = np.where(res['geomID'] >= 0, res['tfar'].astype(float), np.inf)
-        return t, res['Ng'].astype(float)
-
-    def occluded(self, starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
-        """Whether the segment ``starts[i] -> ends[i]`` hits the mesh.
-
-        :param starts: ``(N, 3)`` m.
-        :param ends: ``(N, 3)`` m.
-        :returns: ``(N,)`` bool.
-        """
-        if len(starts) == 0:
-            return np.zeros(0, dtype=bool)
-        vec = np.ascontiguousarray(ends - starts, np.float32)
-        occ = self._scene.run(np.ascontiguousarray(starts, np.float32), vec,
-                              dists=1.0 - 1e-6, query='OCCLUDED')
-        return np.asarray(occ) >= 0
-
-
-# ---------------------------------------------------------------------- first estimate
-@dataclass
-class RingOcclusion:
-    """Share of a ring's scanner positions hidden from the tracker by the casing itself.
-
-    :param ring: ring index in the plan.
-    :param surface: ``'outer'`` or ``'inner'``.
-    :param scanner_height: z of the scanner path, m (workpiece frame).
-    :param positions: scanner positions tested (along the scan moves, ``step`` apart).
-    :param hidden: fraction of them whose straight line to the tracker hits the casing.
-    """
-
-    ring: int
-    surface: str
-    scanner_height: float
-    positions: int
-    hidden: float
-
-
-def tracker_in_workpiece(layout: Any, yaw: float = 0.0) -> np.ndarray:
-    """Tracker origin in the workpiece frame for a positioner yaw.
-
-    :param layout: cell layout (``tracker``, ``world_from_workpiece``).
-    :param yaw: positioner yaw, rad.
-    :returns: ``(3,)`` m.
-    """
-    W = layout.world_from_workpiece(yaw)
-    return (tf.invert_transform(W) @ np.r_[np.asarray(layout.tracker)[:3, 3], 1.0])[:3]
-
-
-def ring_path_positions(plan: Any, ring: int, step: float = 0.01) -> np.ndarray:
-    """Scanner positions along the scan moves of one ring, about ``step`` apart.
-
-    :param plan: core scan plan.
-    :param ring: ring index.
-    :param step: spacing along the moves, m.
-    :returns: ``(M, 3)`` positions, workpiece frame, m.
-    """
-    samples = scan_move_samples(plan, step=step)
-    return samples.poses[samples.ring == ring, :3, 3]
-
-
-def ring_occlusion(plan: Any, mesh: Any, tracker_position: Sequence[float],
-                   step: float = 0.01, scene: Optional[RayScene] = None
-                   ) -> List[RingOcclusion]:
-    """First estimate: straight lines from a fixed tracker to each ring's scanner positions.
-
-    The casing is fixed (the positioner does not turn), only the casing mesh blocks (no
-    robot, no scanner body, no working volume).
-
-    :param plan: core scan plan.
-    :param mesh: casing mesh, workpiece frame.
-    :param tracker_position: ``(3,)`` tracker (camera centre) in the workpiece frame, m.
-    :param step: spacing of the tested positions along the scan moves, m.
-    :param scene: prebuilt :class:`RayScene` of ``mesh`` (optional).
-    :returns: one :class:`RingOcclusion` per ring, in plan order.
-    """
-    scene = scene or RayScene(mesh)
-    eye = np.asarray(tracker_position, dtype=float).reshape(3)
-    out = []
-    samples = scan_move_samples(plan, step=step)
-    for ring in plan.rings:
-        P = samples.poses[samples.ring == ring.index, :3, 3]
-        if len(P) == 0:
-            continue
-        hidden = scene.occluded(np.repeat(eye[None], len(P), axis=0), P)
-        out.append(RingOcclusion(ring.index, ring.surface, float(ring.scanner_height),
-                                 int(len(P)), float(hidden.mean())))
-    return out
-
-
-def occlusion_sweep(plan: Any, mesh: Any, layout: Any, distances: Sequence[float],
-                    heights: Sequence[float], azimuths: Sequence[float],
-                    step: float = 0.02) -> List[Tuple[float, float, float, List[float]]]:
-    """:func:`ring_occlusion` for tracker placements around the casing (casing fixed).
-
-    :param plan: core scan plan.
-    :param mesh: casing mesh, workpiece frame.
-    :param layout: cell layout (places the workpiece in the world).
-    :param distances: horizontal tracker distances from the casing axis, m.
-    :param heights: tracker heights above the floor (world z), m.
-    :param azimuths: world azimuths of the tracker about the casing axis, rad.
-    :param step: spacing of the tested positions, m.
-    :returns: ``(distance, height, azimuth, [hidden fraction per ring])`` per placement.
-    """
-    scene = RayScene(mesh)
-    W = layout.world_from_workpiece(0.0)
-    axis = W[:3, 3]
-    Winv = tf.invert_transform(W)
-    rows = []
-    for d in distances:
-        for h in heights:
-            for a in azimuths:
-                eye_w = np.array([axis[0] + d * math.cos(a), axis[1] + d * math.sin(a), h, 1.0])
-                eye = (Winv @ eye_w)[:3]
-                occ = ring_occlusion(plan, mesh, eye, step, scene)
-                rows.append((float(d), float(h), float(a), [o.hidden for o in occ]))
-    return rows
-
-
-# ---------------------------------------------------------------------- pose samples
-@dataclass
-class ScanSamples:
-    """Scanner poses sampled along the scan moves of a plan.
-
-    :param poses: ``(M, 4, 4)`` scanner poses, workpiece frame.
-    :param yaw: ``(M,)`` positioner yaw, rad.
-    :param pose_index: ``(M,)`` plan pose the move leads into.
-    :param ring: ``(M,)`` ring index.
-    :param surface: ``(M,)`` 0 outer, 1 inner.
-    """
-
-    poses: np.ndarray
-    yaw: np.ndarray
-    pose_index: np.ndarray
-    ring: np.ndarray
-    surface: np.ndarray
-
-    def __len__(self) -> int:
-        """Return the number of sampled poses."""
-        return int(self.poses.shape[0])
-
-
-def plan_yaw(plan: Any, layout: Any, mode: str = 'plan') -> np.ndarray:
-    """Positioner yaw per plan pose for a positioner mode.
-
-    :param plan: core scan plan.
-    :param layout: cell layout.
-    :param mode: ``'plan'`` (the plan's ``positioner_yaw``; ``'fixed'`` when it has none),
-        ``'fixed'`` (``layout.yaw`` throughout) or ``'follow'``
-        (:func:`~.cell.positioner_yaw_facing`).
-    :returns: ``(N,)`` rad.
-    :raises CoverageEstimateError: on an unknown mode.
-    """
-    from casescan_scanner_sim.core.cell import positioner_yaw_facing
-    n = len(plan.kinds)
-    given = getattr(plan, 'positioner_yaw', None)
-    if mode == 'plan':
-        if given is not None and len(given) == n:
-            return np.asarray(given, dtype=float)
-        mode = 'fixed'
-    if mode == 'fixed':
-        return np.full(n, float(layout.yaw))
-    if mode == 'follow':
-        T = np.array([tf.pose_matrix(p, q) for p, q in zip(plan.positions, plan.quaternions)])
-        return positioner_yaw_facing(T, layout)
-    raise CoverageEstimateError(f"positioner mode must be 'plan', 'fixed' or 'follow', got "
-                                f'{mode!r}')
-
-
-def scan_move_samples(plan: Any, yaw: Optional[np.ndarray] = None, step: float = 0.02
-                      ) -> ScanSamples:
-    """Sample the scan moves of a plan (triggered SCAN segments) every ``step``.
-
-    Each move into pose ``i`` (from pose ``i - 1``) is sampled at both ends and inside,
-    the orientation interpolated (slerp; scan moves keep it fixed), the yaw that of pose
-    ``i`` (the positioner turns before the move, :mod:`.motion`).
-
-    :param plan: core scan plan.
-    :param yaw: ``(N,)`` positioner yaw per pose (default zeros).
-    :param step: largest spacing along a move, m, > 0.
-    :returns: :class:`ScanSamples`.
-    :raises CoverageEstimateError: on a bad step.
-    """
-    if not (math.isfinite(step) and step > 0.0):
-        raise CoverageEstimateError(f'step must be > 0 m, got {step}')
-    from casescan_scanner_sim.core.motion import slerp
-    pos = np.asarray(plan.positions, dtype=float)
-    quat = np.asarray(plan.quaternions, dtype=float)
-    kinds = np.asarray(plan.kinds).astype(int)
-    trig = np.asarray(plan.trigger, dtype=bool)
-    rings = np.asarray(getattr(plan, 'ring_index', np.zeros(len(kinds))), dtype=int)
-    surf_of = {r.index: surface_code(r.surface) for r in getattr(plan, 'rings', [])}
-    n = len(kinds)
-    yaw = np.zeros(n) if yaw is None else np.asarray(yaw, dtype=float)
-    poses, yaws, idx = [], [], []
-    for i in range(1, n):
-        if kinds[i] != SCAN or not trig[i]:
-            continue
-        length = float(np.linalg.norm(pos[i] - pos[i - 1]))
-        k = max(1, int(math.ceil(length / step)))
-        for s in np.linspace(0.0, 1.0, k + 1):
-            T = tf.pose_matrix(pos[i - 1] + s * (pos[i] - pos[i - 1]),
-                               slerp(quat[i - 1], quat[i], float(s)))
-            poses.append(T)
-            yaws.append(yaw[i])
-            idx.append(i)
-    if not poses:
-        return ScanSamples(np.zeros((0, 4, 4)), np.zeros(0), np.zeros(0, int),
-                           np.zeros(0, int), np.zeros(0, int))
-    idx_a = np.asarray(idx)
-    ring = rings[idx_a]
-    return ScanSamples(np.asarray(poses), np.asarray(yaws), idx_a, ring,
-                       np.array([surf_of.get(int(r), 0) for r in ring], dtype=int))
-
-
-# ---------------------------------------------------------------------- cell masks
-@dataclass
-class CellMasks:
-    """Robot and tracker state at each sampled pose.
-
-    :param reachable: ``(M,)`` an IK solution exists.
-    :param collision_free: ``(M,)`` no contact (False where unreachable).
-    :param tracked: ``(M,)`` the tracker sees enough targets (False where unreachable).
-    :param visible_targets: ``(M,)`` targets seen.
-    :param reasons: per sample: '' or why it fails (IK reason, contact, tracker reason).
-    :param joints: ``(M, 6)`` joints, rad (NaN where unreachable).
-    """
-
-    reachable: np.ndarray
-    collision_free: np.ndarray
-    tracked: np.ndarray
-    visible_targets: np.ndarray
-    reasons: List[str]
-    joints: np.ndarray
-
-    @property
-    def robot_ok(self) -> np.ndarray:
-        """``(M,)`` reachable and collision-free."""
-        return self.reachable & self.collision_free
-
-    @property
-    def ok(self) -> np.ndarray:
-        """``(M,)`` reachable, collision-free and tracked."""
-        return self.robot_ok & self.tracked
-
-
-def cell_masks(samples: ScanSamples, layout: Any, world: Any, tracker: Any, kin: Any,
-               q_start: Optional[np.ndarray] = None, margin: float = 0.0,
-               check_collision: bool = True) -> CellMasks:
-    """Reach, collision and tracking at every sampled pose (IK continuous along the path).
-
-    :param samples: poses along the scan moves.
-    :param layout: cell layout.
-    :param world: :class:`~.world.SimWorld` of the layout (robot, positioner, casing).
-    :param tracker: :class:`~.tracker.TrackerModel`.
-    :param kin: kinematics with ``inverse_nearest``.
-    :param q_start: joints the IK starts from (default zeros), rad.
-    :param margin: collision clearance, m (the executor's default is 0).
-    :param check_collision: run the collision checks.
-    :returns: :class:`CellMasks`.
-    """
-    from casescan_scanner_sim.core.executor import contact_bodies, tool0_in_base
-    m = len(samples)
-    reach = np.zeros(m, bool)
-    free = np.zeros(m, bool)
-    tracked = np.zeros(m, bool)
-    nvis = np.zeros(m, int)
-    reasons = [''] * m
-    joints = np.full((m, 6), np.nan)
-    q = np.zeros(6) if q_start is None else np.asarray(q_start, dtype=float)
-    for k in range(m):
-        res = kin.inverse_nearest(tool0_in_base(layout, samples.poses[k], samples.yaw[k]), q)
-        if getattr(res, 'q', None) is None:
-            reasons[k] = str(getattr(res, 'reason', '') or 'no IK solution')
-            continue
-        q = np.asarray(res.q, dtype=float)
-        reach[k] = True
-        joints[k] = q
-        world.set_positioner_yaw(float(samples.yaw[k]))
-        world.set_joints(q)
-        contacts = world.check_collisions(margin) if check_collision else []
-        free[k] = not contacts
-        vis = tracker.visibility(world.scanner_pose(), world)
-        tracked[k] = bool(vis.tracked)
-        nvis[k] = vis.n_visible
-        if contacts:
-            reasons[k] = 'contact ' + contact_bodies(contacts[0])
-        elif not vis.tracked:
-            reasons[k] = vis.reason()
-    return CellMasks(reach, free, tracked, nvis, reasons, joints)
 
 
 # ---------------------------------------------------------------------- surface grid
@@ -455,7 +133,7 @@ def wall_samples(casing: Any, surface: str, spacing: float,
     theta, z = np.asarray(s.theta, float), np.asarray(s.z, float)
     if cone is not casing:
         if scene is None:
-            scene = RayScene(casing.mesh())
+            scene = RayScene.of_meshes(casing.mesh())
         d = -nrm                        # from free space toward the material
         start = pts + 0.05 * nrm
         t, ng = scene.first_hit(start, d, np.full(len(pts), 0.1))
@@ -479,8 +157,10 @@ class SurfaceGrid:
     :param mesh: casing mesh the rays are cast against (default ``casing.mesh()``).
     :param spacing: sample spacing, m (1 mm = the report's grid).
     :param surfaces: walls to sample.
-    :param max_incidence: largest incidence angle, rad (the laser's 70 deg).
-    :param camera_baseline: stereo baseline along the scanner x axis, m (the laser's 0.2).
+    :param max_incidence: largest incidence angle, rad (the laser's,
+        :data:`~.visibility.MAX_INCIDENCE`).
+    :param camera_baseline: stereo baseline along the scanner x axis, m (the laser's,
+        :data:`~.visibility.CAMERA_BASELINE`).
     :param field_margin: the field is shrunk by this much at its edges (at the standoff),
         m, to stand for the sparser rays there.
     :param hit_tolerance: a laser ray reaches a sample when its first hit is no more than
@@ -489,14 +169,15 @@ class SurfaceGrid:
 
     def __init__(self, casing: Any, scanner: Any, mesh: Any = None, spacing: float = 0.001,
                  surfaces: Sequence[str] = SURFACES,
-                 max_incidence: float = math.radians(70.0), camera_baseline: float = 0.2,
+                 max_incidence: float = vis.MAX_INCIDENCE,
+                 camera_baseline: float = vis.CAMERA_BASELINE,
                  field_margin: float = 0.003, hit_tolerance: float = 0.001) -> None:
         """Sample the walls and build the ray scene."""
         if mesh is None:
             mesh = casing.mesh()
         self.casing = casing
         self.scanner = scanner
-        self.scene = RayScene(mesh)
+        self.scene = RayScene.of_meshes(mesh)
         self.spacing = float(spacing)
         self.walls: Dict[str, WallSamples] = {
             s: wall_samples(casing, s, spacing, self.scene) for s in surfaces}
@@ -532,9 +213,7 @@ class SurfaceGrid:
         """
         w = self.walls[surface]
         p = (w.points[idx] - T_ws[:3, 3]) @ T_ws[:3, :3]
-        z = p[:, 2]
-        return ((z >= self.smin) & (z <= self.smax) & (np.abs(p[:, 0]) <= z * self.tan_u)
-                & (np.abs(p[:, 1]) <= z * self.tan_v))
+        return vis.in_field(p, self.tan_u, self.tan_v, self.smin, self.smax)
 
     def visible(self, surface: str, T_ws: np.ndarray, idx: np.ndarray) -> np.ndarray:
         """Which in-field samples the laser measures: incidence, laser ray, both cameras.
@@ -563,15 +242,9 @@ class SurfaceGrid:
         hit = o + d[sel] * t[:, None]
         n = ng / np.maximum(np.linalg.norm(ng, axis=1, keepdims=True), 1e-12)
         n = np.where((np.einsum('ij,ij->i', n, d[sel]) > 0)[:, None], -n, n)
-        start = hit + 2e-5 * n
-        good = np.ones(len(sel), dtype=bool)
-        for sgn in (-1.0, 1.0):
-            cam = o + sgn * 0.5 * self.baseline * T_ws[:3, 0]
-            good &= np.einsum('ij,ij->i', cam[None] - start, n) > 0.0
-        for sgn in (-1.0, 1.0):
-            cam = o + sgn * 0.5 * self.baseline * T_ws[:3, 0]
-            g = np.flatnonzero(good)
-            good[g] = ~self.scene.occluded(start[g], np.repeat(cam[None], len(g), axis=0))
+        start = hit + vis.SURFACE_EPS * n
+        cams = T_ws[:3, :3] @ vis.camera_centres(self.baseline).T + o[:, None]
+        good, _ = vis.stereo_visible(self.scene, start, n, list(cams.T))
         out[sel[good]] = True
         return out
 
@@ -822,15 +495,12 @@ def line_of_sight_exclusion(grid: SurfaceGrid, levels: Dict[str, np.ndarray],
                     r2 = rest[reach]
                     if len(r2) == 0:
                         continue
-                    hit = o[reach] + d[reach] * t[reach][:, None] + 2e-5 * n[r2]
+                    hit = o[reach] + d[reach] * t[reach][:, None] + vis.SURFACE_EPS * n[r2]
                     for axis in (t1, t2):
-                        cams_ok = np.ones(len(r2), dtype=bool)
-                        for sgn in (-1.0, 1.0):
-                            cam = o[reach] + sgn * 0.5 * grid.baseline * axis[r2]
-                            cams_ok &= np.einsum('ij,ij->i', cam - hit, n[r2]) > 0
-                            g = np.flatnonzero(cams_ok)
-                            cams_ok[g] = ~grid.scene.occluded(hit[g], cam[g])
-                        seen[r2[cams_ok]] = True
+                        cams = [o[reach] + sgn * 0.5 * grid.baseline * axis[r2]
+                                for sgn in (-1.0, 1.0)]
+                        good, _ = vis.stereo_visible(grid.scene, hit, n[r2], cams)
+                        seen[r2[good]] = True
         excl[todo[~seen]] = True
         out[surface] = excl
     return out

@@ -58,6 +58,7 @@ import numpy as np
 from casescan_planner.core import transforms as tf
 from casescan_planner.core.kinds import APPROACH, RETREAT, SCAN
 from casescan_scanner_sim.core import motion as mo
+from casescan_scanner_sim.core.joint_speeds import JointSpeedViolation, speed_violations
 from casescan_scanner_sim.errors import ExecutionError, SimError
 
 #: Outcomes of a run.
@@ -253,7 +254,7 @@ class ExecutionStats:
     scan_time: float = 0.0
     tracked_scan_time: float = 0.0
     protective_stops: int = 0
-    joint_speed_violations: List[mo.JointSpeedViolation] = field(default_factory=list)
+    joint_speed_violations: List[JointSpeedViolation] = field(default_factory=list)
     ik_failures: int = 0
     skipped_scan_moves: List[Tuple[int, str]] = field(default_factory=list)
     skipped_scan_length: float = 0.0
@@ -655,10 +656,8 @@ class ScanExecutor:
         speed = np.abs(np.diff(q_prev, axis=0)) / dt
         if first:
             speed[0] = 0.0
-        for k, j in zip(*np.nonzero(speed > self.speed_limits[None])):
-            self.stats.joint_speed_violations.append(mo.JointSpeedViolation(
-                float(batch.t[k]), int(batch.pose_index[k]), int(j), float(speed[k, j]),
-                float(self.speed_limits[j])))
+        self.stats.joint_speed_violations += speed_violations(
+            speed, self.speed_limits, batch.t, batch.pose_index)
         T_world_s = np.asarray(self.layout.robot_base)[None] @ kin.forward(q) \
             @ self._mount[None]
         W = self.layout.world_from_workpiece_batch(batch.yaw)

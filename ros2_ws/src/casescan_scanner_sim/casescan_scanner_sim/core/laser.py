@@ -59,20 +59,17 @@ from dataclasses import dataclass, field
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
-from embreex import rtcore_scene
-from embreex.mesh_construction import TriangleMesh
 
 from casescan_scanner_sim.core import native
-from casescan_scanner_sim.errors import LaserError, NativeError
+from casescan_scanner_sim.core.raycast import SEGMENT_TFAR, RayScene, mesh_arrays
+from casescan_scanner_sim.core.visibility import (CAMERA_AXES, CAMERA_AXIS, CAMERA_BASELINE,
+                                                  MAX_INCIDENCE, SURFACE_EPS, camera_centres,
+                                                  stereo_visible)
+from casescan_scanner_sim.errors import LaserError, NativeError, RayCastError
 
 #: Golden-ratio conjugate: the default frame-to-frame step of the line phase.
 GOLDEN_STEP = (math.sqrt(5.0) - 1.0) / 2.0
 
-#: Offset (m) of camera-ray origins off the surface, along the sensor-facing normal.
-_SURFACE_EPS = 2e-5
-#: Ray parameter at which camera rays (point -> camera, unnormalised) end: just short of
-#: the camera centre.
-_CAMERA_TFAR = 1.0 - 1e-6
 #: Outcome codes of a ray (internal): the number of nested filters it passed, i.e. the
 #: first filter that rejected it, or kept.
 _MISS, _OCCLUDER, _INCIDENCE, _BAND, _CAMERA, _KEPT = range(6)
@@ -191,24 +188,6 @@ def _scanner_param(scanner: Any, name: str) -> float:
     return value
 
 
-def _mesh_arrays(mesh: Any, what: str) -> Tuple[np.ndarray, np.ndarray]:
-    try:
-        vertices = np.ascontiguousarray(mesh.vertices, dtype=np.float32)
-        faces = np.ascontiguousarray(mesh.faces, dtype=np.int32)
-    except AttributeError:
-        raise LaserError(f'{what} must be a mesh with vertices and faces '
-                         f'(trimesh.Trimesh), got {type(mesh).__name__}') from None
-    if vertices.ndim != 2 or vertices.shape[1] != 3 or faces.ndim != 2 \
-            or faces.shape[1] != 3 or len(faces) == 0:
-        raise LaserError(f'{what} must have (V, 3) vertices and at least one (F, 3) face, '
-                         f'got vertices {vertices.shape} and faces {faces.shape}')
-    if not np.all(np.isfinite(vertices)):
-        raise LaserError(f'{what} has non-finite vertices')
-    if faces.min() < 0 or faces.max() >= len(vertices):
-        raise LaserError(f'{what} has face indices outside [0, {len(vertices)})')
-    return vertices, faces
-
-
 class LaserScanner:
     """Ray-cast laser line scanner over a workpiece mesh.
 
@@ -247,8 +226,9 @@ class LaserScanner:
 
     def __init__(self, mesh: Any, scanner: Any, *, occluders: Sequence[Any] = (),
                  pattern: Optional[LaserPattern] = None, frame_rate: float = 60.0,
-                 max_incidence: float = math.radians(70.0), camera_baseline: float = 0.2,
-                 camera_axis: str = 'x', check_cameras: bool = True,
+                 max_incidence: float = MAX_INCIDENCE,
+                 camera_baseline: float = CAMERA_BASELINE,
+                 camera_axis: str = CAMERA_AXIS, check_cameras: bool = True,
                  measure_occluders: bool = False,
                  n_threads: Optional[int] = None, backend: str = 'auto') -> None:
         """Validate the parameters and build the Embree scene (see the class docstring)."""
@@ -279,7 +259,7 @@ class LaserScanner:
             raise LaserError(f'max_incidence must be in (0, pi/2] rad, got {max_incidence}')
         if not (math.isfinite(camera_baseline) and camera_baseline >= 0.0):
             raise LaserError(f'camera_baseline must be >= 0 m, got {camera_baseline}')
-        if camera_axis not in ('x', 'y'):
+        if camera_axis not in CAMERA_AXES:
             raise LaserError(f"camera_axis must be 'x' or 'y', got {camera_axis!r}")
         self.pattern = LaserPattern() if pattern is None else pattern
         if len(self.pattern.family_angles) == 0 or self.pattern.lines_per_family < 1:
@@ -305,16 +285,15 @@ class LaserScanner:
         self._tan_u = math.tan(self.fan_angle / 2.0)
         self._tan_v = math.tan(self.sector_angle / 2.0)
         self._cos_max_inc = math.cos(self.max_incidence)
-        axis = 0 if camera_axis == 'x' else 1
-        cams = np.zeros((2, 3))
-        cams[0, axis] = -self.camera_baseline / 2.0
-        cams[1, axis] = self.camera_baseline / 2.0
         #: ``(2, 3)`` camera centres in the scanner frame (m).
-        self.cameras_s = cams
+        self.cameras_s = camera_centres(self.camera_baseline, camera_axis)
         self._frame_index = 0
 
-        arrays = [_mesh_arrays(m, 'mesh' if k == 0 else f'occluders[{k - 1}]')
-                  for k, m in enumerate([mesh, *occluders])]
+        try:
+            arrays = [mesh_arrays(m, 'mesh' if k == 0 else f'occluders[{k - 1}]')
+                      for k, m in enumerate([mesh, *occluders])]
+        except RayCastError as exc:
+            raise LaserError(str(exc)) from None
         self.n_triangles = sum(len(f) for _, f in arrays)
         self._pool: Optional[ThreadPoolExecutor] = None
         self._native: Optional[native.NativeScene] = None
@@ -331,17 +310,13 @@ class LaserScanner:
         #: ray-casting backend in use: ``'native'`` or ``'embreex'``
         self.backend = 'native' if self._native is not None else 'embreex'
         if self._native is None:
-            self._scene = rtcore_scene.EmbreeScene()
-            self._geometries = [TriangleMesh(self._scene, v, f) for v, f in arrays]
-            # embreex commits (builds the BVH) lazily on the first query: do it now, so
-            # that frame timings never include the build
-            probe = np.zeros((1, 3), dtype=np.float32)
-            self._scene.run(probe, np.array([[0.0, 0.0, 1.0]], dtype=np.float32))
+            # the BVH is built here, so frame timings never include the build
+            self._scene = RayScene(arrays)
         self._params = native.ScanParams(
             cos2_max_incidence=np.float32(self._cos_max_inc ** 2),
             standoff_min=self.standoff_min, standoff_max=self.standoff_max,
-            standoff=self.standoff, accuracy=self.accuracy, surface_eps=_SURFACE_EPS,
-            camera_tfar=_CAMERA_TFAR, measure_occluders=int(self.measure_occluders),
+            standoff=self.standoff, accuracy=self.accuracy, surface_eps=SURFACE_EPS,
+            camera_tfar=SEGMENT_TFAR, measure_occluders=int(self.measure_occluders),
             check_cameras=1)
         #: camera occlusion queries made so far (both backends)
         self.camera_rays = 0
@@ -829,35 +804,14 @@ class LaserScanner:
         """
         start = d * t[:, None]
         start += o                                                   # exact hit points
-        start += nrm * np.float32(_SURFACE_EPS)
-        single = cams.shape[1] == 1
-        fr = None if single else np.take(frame_all, idx + a)
-        vecs = []
-        facing = None
-        for c in range(2):
-            cam = cams[c] if single else np.take(cams[c], fr, axis=0)
-            vec = np.subtract(cam, start)                            # point -> camera
-            f = vec[:, 0] * nrm[:, 0]
-            f += vec[:, 1] * nrm[:, 1]
-            f += vec[:, 2] * nrm[:, 2]
-            facing = f > 0.0 if facing is None else facing & (f > 0.0)
-            vecs.append(vec)
-        sel = np.flatnonzero(facing)
-        m = idx.shape[0]
-        for vec in vecs:
-            if sel.shape[0] == 0:
-                break
-            if sel.shape[0] == m:
-                s_start, s_vec = start, vec
-            else:
-                s_start, s_vec = np.take(start, sel, axis=0), np.take(vec, sel, axis=0)
-            # segment start -> camera: the direction is unnormalised, so tfar < 1 ends
-            # it just short of the camera centre
-            occ = self._scene.run(s_start, s_vec, dists=_CAMERA_TFAR, query='OCCLUDED')
-            self.camera_rays += int(s_start.shape[0])
-            free = occ < 0
-            if not np.all(free):
-                sel = sel[free]
+        start += nrm * np.float32(SURFACE_EPS)
+        if cams.shape[1] == 1:
+            per_point = [cams[0], cams[1]]
+        else:
+            fr = np.take(frame_all, idx + a)
+            per_point = [np.take(cams[c], fr, axis=0) for c in range(2)]
+        sel, rays = stereo_visible(self._scene, start, nrm, per_point)
+        self.camera_rays += rays
         return sel
 
     def close(self) -> None:

@@ -39,7 +39,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Callable, List, Optional, Sequence
+from typing import Any, List, Optional
 
 import numpy as np
 
@@ -655,6 +655,17 @@ class MotionProgram:
         return out
 
 
+def program_duration(plan: Any, options: Optional[MotionOptions] = None) -> float:
+    """Return the duration of a plan's robot program (profiles, positioner turns), s.
+
+    :param plan: core scan plan (see :func:`_plan_arrays` for the fields used).
+    :param options: motion limits (default :class:`MotionOptions`).
+    :returns: :attr:`MotionProgram.duration` of the whole plan, s.
+    :raises MotionError: on a bad plan or bad options.
+    """
+    return float(MotionProgram(plan, options or MotionOptions()).duration)
+
+
 def _cruise_for_duration(length: float, accel: float, duration: float) -> float:
     """Cruise speed of a trapezoidal move of ``length`` that lasts ``duration`` (s).
 
@@ -687,77 +698,6 @@ def _arc_extent(p0: np.ndarray, q0: np.ndarray, p1: np.ndarray, q1: np.ndarray,
     length = float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
     angle = abs(arc) + float(tf.quat_angle_between(q0, q1u))
     return length, angle
-
-
-@dataclass
-class JointSpeedViolation:
-    """A joint faster than its limit between two samples.
-
-    :param t: program time of the later sample, s.
-    :param pose_index: plan pose being moved to.
-    :param joint: joint index 0..5.
-    :param speed: joint speed, rad/s.
-    :param limit: speed limit, rad/s.
-    """
-
-    t: float
-    pose_index: int
-    joint: int
-    speed: float
-    limit: float
-
-
-def joint_speed_violations(q_prev: np.ndarray, q: np.ndarray, dt: float,
-                           limits: Sequence[float]) -> List[tuple]:
-    """Joints whose speed between two joint vectors exceeds the limit.
-
-    :param q_prev: joints ``(6,)`` rad at the earlier sample.
-    :param q: joints ``(6,)`` rad at the later sample.
-    :param dt: time between the samples, s (> 0).
-    :param limits: speed limits ``(6,)``, rad/s.
-    :returns: ``[(joint, speed rad/s, limit rad/s), ...]``.
-    """
-    if dt <= 0.0:
-        return []
-    speed = np.abs(np.asarray(q) - np.asarray(q_prev)) / dt
-    lim = np.asarray(limits, dtype=float)
-    return [(int(j), float(speed[j]), float(lim[j])) for j in np.nonzero(speed > lim)[0]]
-
-
-def check_joint_speeds(program: MotionProgram,
-                       joints_of: Callable[[MotionSample, Optional[np.ndarray]],
-                                           Optional[np.ndarray]],
-                       limits: Sequence[float], frame_rate: float = 60.0
-                       ) -> tuple:
-    """Sample the program and check the joint speeds of the robot following it.
-
-    :param program: the timed program.
-    :param joints_of: ``joints_of(sample, q_prev) -> q (6,) | None``: the inverse kinematics
-        (continuous with ``q_prev``); None where there is no solution.
-    :param limits: joint speed limits ``(6,)``, rad/s.
-    :param frame_rate: sampling rate, Hz.
-    :returns: ``(violations, max_speed, no_solution)``: a list of
-        :class:`JointSpeedViolation`, the maximum speed per joint ``(6,)`` rad/s and the
-        list of sample times without an IK solution.
-    """
-    violations: List[JointSpeedViolation] = []
-    max_speed = np.zeros(6)
-    no_solution: List[float] = []
-    q_prev: Optional[np.ndarray] = None
-    t_prev = 0.0
-    for t in program.times(frame_rate):
-        sample = program.sample(t)
-        q = joints_of(sample, q_prev)
-        if q is None:
-            no_solution.append(float(t))
-            continue
-        if q_prev is not None and t > t_prev:
-            dt = t - t_prev
-            max_speed = np.maximum(max_speed, np.abs(q - q_prev) / dt)
-            for j, spd, lim in joint_speed_violations(q_prev, q, dt, limits):
-                violations.append(JointSpeedViolation(float(t), sample.pose_index, j, spd, lim))
-        q_prev, t_prev = q, t
-    return violations, max_speed, no_solution
 
 
 @dataclass

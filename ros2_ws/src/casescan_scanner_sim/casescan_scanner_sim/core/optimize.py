@@ -27,9 +27,10 @@ poses are turned by 180 deg about the viewing axis where
 that keeps the flange above the scanner (:func:`~.reach.mount_equivalent_poses`; the field
 is symmetric under that turn), so the plan is executable as it stands.
 
-Constraints are checked on the finished plan with the simulator's own models (IK continuous
-along the path, collisions, tracker line of sight at every sampled scan pose and during
-every positioner turn and transit move, :func:`verify_plan`); a ring whose samples fail has
+Constraints are checked on the finished plan with the simulator's own models
+(:class:`~.cell_check.CellModels`: IK continuous along the path, collisions, tracker line
+of sight at every sampled scan pose and during every positioner turn and transit move,
+:func:`verify_plan`); a ring whose samples fail has
 its window narrowed on the failing side and is planned again. The objective, coverage, is
 confirmed with :func:`~.coverage_estimate.estimate_coverage` by the caller or by
 :mod:`casescan_scanner_sim.compare`.
@@ -47,12 +48,14 @@ import numpy as np
 from casescan_planner.core import plan as planmod
 from casescan_planner.core import transforms as tf
 from casescan_planner.core.field import max_deflection
-from casescan_planner.core.kinds import APPROACH, RETREAT, SCAN
+from casescan_planner.core.kinds import APPROACH, RETREAT
 from casescan_planner.core.scanner import ScannerModel
 from casescan_planner.errors import PlanningError
 
-from casescan_scanner_sim.core import coverage_estimate as ce
 from casescan_scanner_sim.core.cell import CellLayout, default_cell, pose_view_azimuth
+from casescan_scanner_sim.core.cell_check import CellMasks, CellModels, cell_masks
+from casescan_scanner_sim.core.motion import program_duration
+from casescan_scanner_sim.core.plan_samples import ScanSamples, motion_samples
 from casescan_scanner_sim.core.reach import mount_equivalent_poses
 
 METHOD = 'optimized'
@@ -153,29 +156,6 @@ class OptimizeReport:
     mode: str = ''
     duration: float = 0.0
     standoffs: List[float] = field(default_factory=list)
-
-
-class CellModels:
-    """World, tracker and kinematics of a cell and casing, built once.
-
-    :param casing: casing (its mesh at 10 mm for the collision world).
-    :param layout: cell layout.
-    """
-
-    def __init__(self, casing: Any, layout: CellLayout) -> None:
-        """Build the PyBullet world, the tracker and the kinematics."""
-        from casescan_scanner_sim.core.kinematics import OPWKinematics
-        from casescan_scanner_sim.core.tracker import TrackerModel
-        from casescan_scanner_sim.core.world import SimWorld
-        mesh = casing.mesh(0.01)
-        self.layout = layout
-        self.world = SimWorld(layout, mesh)
-        self.tracker = TrackerModel(layout.tracker)
-        self.kin = OPWKinematics()
-
-    def close(self) -> None:
-        """Release the world."""
-        self.world.close()
 
 
 def _ring_side_index(n: int) -> np.ndarray:
@@ -327,58 +307,8 @@ def _apply_flips(plan: planmod.ScanPlan, sectors: Dict[int, RingSectors]) -> np.
     return tf.quat_from_matrix(R)
 
 
-def motion_samples(plan: Any, yaw: np.ndarray, step: float = 0.03,
-                   yaw_step: float = math.radians(5.0)) -> Tuple[ce.ScanSamples, np.ndarray]:
-    """Poses along every motion of a plan: scan and transit moves and positioner turns.
-
-    :param plan: core scan plan.
-    :param yaw: ``(N,)`` positioner yaw per pose, rad.
-    :param step: spacing along linear moves, m.
-    :param yaw_step: spacing of positioner turns, rad.
-    :returns: ``(samples, is_scan)`` with ``is_scan`` True for samples of triggered scan
-        moves (where tracking is required).
-    """
-    from casescan_scanner_sim.core.motion import slerp
-    pos = np.asarray(plan.positions, float)
-    quat = np.asarray(plan.quaternions, float)
-    kinds = np.asarray(plan.kinds).astype(int)
-    trig = np.asarray(plan.trigger, bool)
-    rings = np.asarray(plan.ring_index, int)
-    surf = {r.index: (0 if r.surface == 'outer' else 1) for r in plan.rings}
-    poses, yaws, idx, scan = [], [], [], []
-    poses.append(tf.pose_matrix(pos[0], quat[0]))
-    yaws.append(yaw[0])
-    idx.append(0)
-    scan.append(False)
-    for i in range(1, len(kinds)):
-        if abs(yaw[i] - yaw[i - 1]) > 1e-12:
-            k = max(1, int(math.ceil(abs(yaw[i] - yaw[i - 1]) / yaw_step)))
-            T = tf.pose_matrix(pos[i - 1], quat[i - 1])
-            for s in np.linspace(0.0, 1.0, k + 1)[1:]:
-                poses.append(T)
-                yaws.append(yaw[i - 1] + s * (yaw[i] - yaw[i - 1]))
-                idx.append(i)
-                scan.append(False)
-        length = float(np.linalg.norm(pos[i] - pos[i - 1]))
-        angle = float(tf.quat_angle_between(quat[i - 1], quat[i]))
-        k = max(1, int(math.ceil(length / step)), int(math.ceil(angle / yaw_step)))
-        is_scan = kinds[i] == SCAN and trig[i]
-        for s in np.linspace(0.0, 1.0, k + 1)[1:]:
-            poses.append(tf.pose_matrix(pos[i - 1] + s * (pos[i] - pos[i - 1]),
-                                        slerp(quat[i - 1], quat[i], float(s))))
-            yaws.append(yaw[i])
-            idx.append(i)
-            scan.append(bool(is_scan))
-    idx_a = np.asarray(idx)
-    ring = rings[idx_a]
-    return (ce.ScanSamples(np.asarray(poses), np.asarray(yaws), idx_a, ring,
-                           np.array([surf.get(int(r), 0) for r in ring])),
-            np.asarray(scan, dtype=bool))
-
-
 def verify_plan(plan: Any, models: CellModels, step: float = 0.03
-                ) -> Tuple[bool, List[Tuple[int, str]], ce.ScanSamples, ce.CellMasks,
-                           np.ndarray]:
+                ) -> Tuple[bool, List[Tuple[int, str]], ScanSamples, CellMasks, np.ndarray]:
     """Check a plan with explicit yaw against the cell: reach, contacts, tracking on scans.
 
     :param plan: plan with ``positioner_yaw``.
@@ -389,7 +319,7 @@ def verify_plan(plan: Any, models: CellModels, step: float = 0.03
     """
     yaw = np.asarray(plan.positioner_yaw, float)
     samples, is_scan = motion_samples(plan, yaw, step)
-    masks = ce.cell_masks(samples, models.layout, models.world, models.tracker, models.kin)
+    masks = cell_masks(samples, models.layout, models.world, models.tracker, models.kin)
     bad = ~masks.robot_ok | (is_scan & ~masks.tracked)
     failures: List[Tuple[int, str]] = []
     seen = set()
@@ -592,16 +522,6 @@ def _optimize_mode(casing: Any, scanner: ScannerModel, options: planmod.PlanOpti
     return plan
 
 
-def program_duration(plan: Any) -> float:
-    """Return the simulated duration of a plan's robot program (profiles, turns), s.
-
-    :param plan: core scan plan.
-    :returns: s.
-    """
-    from casescan_scanner_sim.core.motion import MotionProgram
-    return float(MotionProgram(plan).duration)
-
-
 def _method_optimized(casing: Any, scanner: ScannerModel,
                       options: planmod.PlanOptions) -> planmod.ScanPlan:
     """Registry entry: :func:`optimize_plan` in the default cell."""
@@ -615,6 +535,6 @@ def register() -> None:
 
 register()
 
-__all__ = ['OptimizeOptions', 'OptimizeReport', 'RingSectors', 'CellModels',
-           'optimize_plan', 'presentation_window', 'verify_plan', 'motion_samples',
-           'program_duration', 'register', 'METHOD']
+__all__ = ['OptimizeOptions', 'OptimizeReport', 'RingSectors',
+           'optimize_plan', 'presentation_window', 'verify_plan',
+           'register', 'METHOD']
