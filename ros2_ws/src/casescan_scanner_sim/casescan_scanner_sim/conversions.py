@@ -20,8 +20,8 @@ from sensor_msgs.msg import JointState, PointCloud2, PointField
 
 from casescan_planner.core import transforms as tf
 from casescan_scanner_sim.core import executor as ex
-from casescan_scanner_sim.core import motion as mo
 from casescan_scanner_sim.core import pointcloud as pc
+from casescan_scanner_sim.core.pose_path import PosePath
 from casescan_scanner_sim.errors import ExecutionError
 
 #: ScanProgress state of each executor outcome.
@@ -51,7 +51,7 @@ def _poses_arrays(poses: Sequence[Pose]) -> tuple:
     return pos, quat
 
 
-def path_from_plan_msg(msg: ScanPlanMsg) -> mo.PosePath:
+def path_from_plan_msg(msg: ScanPlanMsg) -> PosePath:
     """Core path of a ``casescan_msgs/ScanPlan`` (the fields the simulator executes).
 
     :raises ExecutionError: when the per-pose arrays disagree with the poses.
@@ -70,14 +70,14 @@ def path_from_plan_msg(msg: ScanPlanMsg) -> mo.PosePath:
     if len(yaw) not in (0, n):
         raise ExecutionError(f'positioner_yaw must be empty or have one value per pose '
                              f'({n}), got {len(yaw)}')
-    return mo.PosePath(pos, quat, kinds, trig, ring, yaw if len(yaw) else None,
-                       float(msg.speed), float(msg.adjust_time))
+    return PosePath(pos, quat, kinds, trig, ring, yaw if len(yaw) else None,
+                    float(msg.speed), float(msg.adjust_time))
 
 
-def path_from_pose_array(msg: PoseArray, speed: float, adjust_time: float) -> mo.PosePath:
+def path_from_pose_array(msg: PoseArray, speed: float, adjust_time: float) -> PosePath:
     """Core path of a ``geometry_msgs/PoseArray``: every move a scan move."""
     pos, quat = _poses_arrays(msg.poses)
-    return mo.PosePath.scan_moves(pos, quat, speed, adjust_time)
+    return PosePath.scan_moves(pos, quat, speed, adjust_time)
 
 
 def pose_msg(T: np.ndarray) -> Pose:

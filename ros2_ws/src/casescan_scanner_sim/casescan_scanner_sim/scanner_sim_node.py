@@ -39,6 +39,7 @@ from casescan_planner.core.kinds import SCAN
 from casescan_scanner_sim import conversions as cv
 from casescan_scanner_sim.core import executor as ex
 from casescan_scanner_sim.core import motion as mo
+from casescan_scanner_sim.core.pose_path import PosePath
 from casescan_scanner_sim.core.tracker import TrackerModel
 from casescan_scanner_sim.errors import SimError
 
@@ -350,7 +351,7 @@ class ScannerSimNode(Node):
         path = cv.path_from_pose_array(msg, 0.04, 0.5)
         with self._lock:
             latest = self._latest_plan
-            if (latest is not None and not isinstance(latest, mo.PosePath)
+            if (latest is not None and not isinstance(latest, PosePath)
                     or self._latest_plan_source.startswith('scan_plan')) \
                     and latest is not None and len(latest.kinds) == len(msg.poses):
                 # the planner publishes scan_plan and scan_path together: the plan (with

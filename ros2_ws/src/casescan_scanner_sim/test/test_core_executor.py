@@ -15,7 +15,7 @@ from casescan_planner.core.kinds import ADJUST, APPROACH, RETREAT, SCAN
 from casescan_planner.core.casing import paper_casing
 from casescan_planner.core.scanner import paper_scanner
 from casescan_scanner_sim.core import executor as ex
-from casescan_scanner_sim.core import motion as mo
+from casescan_scanner_sim.core.pose_path import PosePath
 from casescan_scanner_sim.core.cell import default_cell
 from casescan_scanner_sim.core.kinematics import OPWKinematics
 from casescan_scanner_sim.core.laser import LaserScanner
@@ -91,7 +91,7 @@ def _plan():
                       RETREAT], dtype=np.uint8)
     pos = np.array([T[:3, 3] for T in poses])
     quat = np.array([tf.quat_from_matrix(T[:3, :3]) for T in poses])
-    return mo.PosePath(pos, quat, kinds, kinds == SCAN, np.zeros(5, np.int64))
+    return PosePath(pos, quat, kinds, kinds == SCAN, np.zeros(5, np.int64))
 
 
 @pytest.fixture

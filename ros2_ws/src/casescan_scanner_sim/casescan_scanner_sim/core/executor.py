@@ -59,6 +59,7 @@ from casescan_planner.core import transforms as tf
 from casescan_planner.core.kinds import APPROACH, RETREAT, SCAN
 from casescan_scanner_sim.core import motion as mo
 from casescan_scanner_sim.core.joint_speeds import JointSpeedViolation, speed_violations
+from casescan_scanner_sim.core.pose_path import PosePath
 from casescan_scanner_sim.errors import ExecutionError, SimError
 
 #: Outcomes of a run.
@@ -496,11 +497,11 @@ class ScanExecutor:
                                2.0 * math.pi)
         best, best_bad = 0.0, None
         for arc in (short, short - math.copysign(2.0 * math.pi, short)):
-            plan = mo.PosePath(np.array([pa, pb]),
-                               tf.quat_from_matrix(np.array([Pa[:3, :3], Pb[:3, :3]])),
-                               np.array([APPROACH] * 2, dtype=np.uint8),
-                               np.zeros(2, bool), np.zeros(2, np.int64), None,
-                               arc=np.array([0.0, arc]))
+            plan = PosePath(np.array([pa, pb]),
+                            tf.quat_from_matrix(np.array([Pa[:3, :3], Pb[:3, :3]])),
+                            np.array([APPROACH] * 2, dtype=np.uint8),
+                            np.zeros(2, bool), np.zeros(2, np.int64), None,
+                            arc=np.array([0.0, arc]))
             prog = mo.MotionProgram(plan, self.options.motion, 1)
             smp = prog.sample_many(np.linspace(0.0, prog.duration, 24))
             yy = ya + np.linspace(0.0, 1.0, 24) * (yb - ya)
@@ -510,8 +511,8 @@ class ScanExecutor:
         return best
 
     def _executed_path(self, plan: Any, P: np.ndarray, kinds: np.ndarray, trig: np.ndarray,
-                       yaw: np.ndarray, bad: set) -> Tuple[mo.PosePath, np.ndarray, np.ndarray,
-                                                           List[Tuple[int, str]]]:
+                       yaw: np.ndarray, bad: set
+                       ) -> Tuple[PosePath, np.ndarray, np.ndarray, List[Tuple[int, str]]]:
         """Build the path the robot runs: the plan without the ``bad`` poses, transits around.
 
         :returns: ``(path, source plan index per executed pose, original-pose mask,
@@ -572,10 +573,10 @@ class ScanExecutor:
                 add(P[b], APPROACH, False, yaw[b], b, True)
             i = j + 2
         P_exec = np.array(poses)
-        path = mo.PosePath(P_exec[:, :3, 3].copy(), tf.quat_from_matrix(P_exec[:, :3, :3]),
-                           np.array(kk, dtype=np.uint8), np.array(tt, dtype=bool),
-                           self.rings[np.array(src)], np.array(yy), float(plan.speed),
-                           float(plan.adjust_time), np.array(arcs))
+        path = PosePath(P_exec[:, :3, 3].copy(), tf.quat_from_matrix(P_exec[:, :3, :3]),
+                        np.array(kk, dtype=np.uint8), np.array(tt, dtype=bool),
+                        self.rings[np.array(src)], np.array(yy), float(plan.speed),
+                        float(plan.adjust_time), np.array(arcs))
         return path, np.array(src, dtype=np.int64), np.array(orig, dtype=bool), skipped
 
     # ------------------------------------------------------------------ world
