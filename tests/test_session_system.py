@@ -47,7 +47,7 @@ def finish(proc: subprocess.Popen, timeout: float) -> tuple[int, str, str]:
 
 
 def test_ctrl_c_leaves_a_readable_bag_and_no_processes(tmp_path):
-    from casescan_bringup.core.report import load_session
+    from casescan_bringup.session_bag import load_session
 
     out = tmp_path / 'session'
     proc = start_session(out, '--no-report')
@@ -78,7 +78,8 @@ def test_ctrl_c_leaves_a_readable_bag_and_no_processes(tmp_path):
 
 def test_short_session_records_everything_and_reports_coverage(tmp_path):
     from casescan_bringup.core.coverage import OUTER, classify_points
-    from casescan_bringup.core.report import casing_of_plan, load_session
+    from casescan_bringup.core.report import casing_of_plan
+    from casescan_bringup.session_bag import load_session
 
     out = tmp_path / 'session'
     code, stdout, err = finish(start_session(out), 600)

@@ -474,7 +474,7 @@ def test_recorder_survives_malformed_clouds(ros: rh.RosTestNode, tmp_path: Path)
     """Malformed PointCloud2: stored as received, counted and flagged; the bag reads back."""
     import json
 
-    from casescan_bringup.core.report import load_session
+    from casescan_bringup.session_bag import load_session
     from sensor_msgs.msg import PointCloud2
     from std_msgs.msg import String
 

@@ -10,8 +10,9 @@ import sys
 from pathlib import Path
 from typing import Optional, Sequence, TextIO
 
-from .core.report import report_from_bag, summary_rows
+from .core.report import summary_rows
 from .errors import BringupError
+from .session_bag import report_from_bag
 
 
 def _positive(text: str) -> float:

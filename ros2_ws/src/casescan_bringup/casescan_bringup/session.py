@@ -651,7 +651,7 @@ class Session:
             if self.bag.exists():
                 self.say(f'bag: {self.bag}')
             return
-        from .core.report import report_from_bag
+        from .session_bag import report_from_bag
 
         r = self.s['report']
         try:

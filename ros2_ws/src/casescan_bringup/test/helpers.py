@@ -8,9 +8,103 @@ from typing import Any, Optional
 
 import numpy as np
 
-from casescan_bringup.core.design import AnalyticCone, SurfaceSampling
-
 SMALL = dict(bottom_radius=0.12, height=0.1, cone_angle=math.atan(1 / 8), wall_thickness=0.004)
+
+
+@dataclass
+class SurfaceSampling:
+    """Samples of a design surface.
+
+    :ivar points: (N, 3) positions, workpiece frame, m.
+    :ivar normals: (N, 3) unit normals pointing away from the material, into free space.
+    :ivar theta: (N,) azimuth in [0, 2 pi), rad.
+    :ivar z: (N,) height, m.
+    """
+
+    points: np.ndarray
+    normals: np.ndarray
+    theta: np.ndarray
+    z: np.ndarray
+
+
+@dataclass
+class AnalyticCone:
+    """A thin truncated cone with a constant wall, outer radius ``R0 + z tan(beta)``.
+
+    The report's test casing: written from the cone's formulas here, independent of the
+    planner's ``ConeCasing``, with the interface ``casescan_bringup.core.design.DesignCasing``.
+
+    :param bottom_radius: outer radius at z = 0, m.
+    :param height: axial height, m.
+    :param cone_angle: half-angle beta, rad, 0 <= beta < pi / 2.
+    :param wall_thickness: wall thickness normal to the wall, m.
+    :raises ValueError: for non-positive sizes or an angle out of range.
+    """
+
+    bottom_radius: float
+    height: float
+    cone_angle: float
+    wall_thickness: float
+
+    def __post_init__(self) -> None:
+        """Validate the parameters."""
+        values = (self.bottom_radius, self.height, self.cone_angle, self.wall_thickness)
+        if not all(math.isfinite(v) for v in values):
+            raise ValueError(f'casing parameters must be finite, got {values}')
+        if self.bottom_radius <= 0 or self.height <= 0 or self.wall_thickness <= 0:
+            raise ValueError('bottom_radius, height and wall_thickness must be > 0 m, got '
+                             f'{self.bottom_radius}, {self.height}, {self.wall_thickness}')
+        if not 0 <= self.cone_angle < math.pi / 2:
+            raise ValueError(f'cone_angle must be in [0, pi/2) rad, got {self.cone_angle}')
+        if self.wall_thickness / math.cos(self.cone_angle) >= self.bottom_radius:
+            raise ValueError('wall_thickness must be smaller than the bottom radius')
+
+    def outer_radius(self, z: Any) -> Any:
+        """Outer radius at height ``z`` (m, scalar or array), m."""
+        return self.bottom_radius + np.asarray(z, dtype=float) * math.tan(self.cone_angle)
+
+    def inner_radius(self, z: Any) -> Any:
+        """Inner radius at height ``z``: the outer one less the wall measured radially, m."""
+        return self.outer_radius(z) - self.wall_thickness / math.cos(self.cone_angle)
+
+    def design_thickness(self, theta: Any, z: Any) -> Any:
+        """Constant wall thickness, broadcast to the shape of ``theta`` and ``z``, m."""
+        return np.full(np.broadcast(np.asarray(theta), np.asarray(z)).shape,
+                       float(self.wall_thickness))
+
+    def sample_surface(self, surface: str, spacing: float = 0.001) -> SurfaceSampling:
+        """Sample the outer or inner wall on rings ``spacing`` apart along the generatrix.
+
+        Each ring holds ``ceil(2 pi r / spacing)`` equally spaced points, so the samples are
+        close to uniform in area (each stands for about ``spacing**2`` of surface).
+
+        :param surface: ``'outer'`` or ``'inner'``.
+        :param spacing: sample spacing, m, > 0.
+        :raises ValueError: for another surface name or a bad spacing.
+        """
+        if surface not in ('outer', 'inner'):
+            raise ValueError(f"surface must be 'outer' or 'inner', got {surface!r}")
+        if not (math.isfinite(spacing) and spacing > 0):
+            raise ValueError(f'spacing must be > 0 m, got {spacing}')
+        beta = self.cone_angle
+        slant = self.height / math.cos(beta)
+        rows = max(1, int(math.ceil(slant / spacing)))
+        z_rows = (np.arange(rows) + 0.5) * (self.height / rows)
+        radius_fn = self.outer_radius if surface == 'outer' else self.inner_radius
+        r_rows = radius_fn(z_rows)
+        counts = np.ceil(2 * math.pi * r_rows / spacing).astype(np.int64)
+        row_of = np.repeat(np.arange(rows), counts)
+        starts = np.cumsum(counts) - counts
+        k = np.arange(counts.sum()) - starts[row_of]
+        theta = (k + 0.5 * (row_of % 2)) * (2 * math.pi / counts[row_of])
+        z = z_rows[row_of]
+        r = r_rows[row_of]
+        points = np.column_stack([r * np.cos(theta), r * np.sin(theta), z])
+        sign = 1.0 if surface == 'outer' else -1.0
+        normals = sign * np.column_stack([math.cos(beta) * np.cos(theta),
+                                          math.cos(beta) * np.sin(theta),
+                                          np.full_like(theta, -math.sin(beta))])
+        return SurfaceSampling(points, normals, theta, z)
 
 
 def small_cone() -> AnalyticCone:

@@ -14,7 +14,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from casescan_bringup import report_cli  # noqa: E402
 from casescan_bringup.core.bag import (SESSION_TOPICS, BagWriter, TopicSpec,  # noqa: E402
                                        ensure_readable, make_typestore, read_mcap_records)
-from casescan_bringup.core.report import load_session, report_from_bag  # noqa: E402
+from casescan_bringup.session_bag import load_session, report_from_bag  # noqa: E402
 from casescan_bringup.errors import BagError  # noqa: E402
 from helpers import SMALL, small_cone, write_session_bag  # noqa: E402
 

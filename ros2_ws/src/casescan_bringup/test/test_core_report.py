@@ -127,14 +127,14 @@ def test_no_points_gives_zero_coverage_and_no_thickness():
 
 
 def test_figures_are_not_blank_and_sized(tmp_path):
-    from helpers import plan_msg  # rclpy message, only to get the plan arrays
+    from helpers import plan_msg  # rclpy message, decoded as a subscriber would
 
-    from casescan_bringup.core.report import _plan_from_msg
+    from casescan_planner.conversions import plan_from_msg
 
     casing = PocketCone(**SMALL)
     pts = exact_points(casing)
     theta, z = polar(pts)
-    plan = _plan_from_msg(plan_msg(SMALL))
+    plan = plan_from_msg(plan_msg(SMALL))
     report = build_report(pts[~((theta > 4) & (theta < 5))], casing, plan=plan)
     files = write_report(report, tmp_path)
     for name in ('path_3d', 'coverage', 'thickness', 'thickness_deviation'):

@@ -106,7 +106,7 @@ def test_recorder_records_everything_and_closes_on_sigterm(launch_node, ros_node
 def test_sigkill_leaves_a_bag_readable_up_to_the_last_flush(ros_node, tmp_path):
     from casescan_common.testing import NodeProcess, executable_path, ros_environment
 
-    from casescan_bringup.core.report import load_session
+    from casescan_bringup.session_bag import load_session
 
     bag = tmp_path / 'bag'
     argv = [str(executable_path('casescan_bringup', 'recorder')), '--ros-args', '-r',

@@ -35,3 +35,7 @@ float64 rise_length
 # Poses of this ring: plan.poses[first_pose : first_pose + pose_count].
 uint32 first_pose
 uint32 pose_count
+
+# Viewing distance AW of this ring along the wall normal, m (a plan may view rings from
+# different distances; path_radius and the scanner height follow it). 0: not given.
+float64 standoff

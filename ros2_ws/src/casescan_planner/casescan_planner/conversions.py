@@ -5,7 +5,7 @@ Every conversion fills every field of the message. SI units throughout.
 from __future__ import annotations
 
 import math
-from typing import List, Optional, Sequence
+from typing import Any, List, Optional, Sequence, Tuple
 
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
@@ -18,7 +18,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from casescan_planner.core.casing import ConeCasing, MeshCasing, casing_from_parameters
 from casescan_planner.core.kinds import (ADJUST, APPROACH, RETREAT, RISE, SCAN, SURFACES,
-                                         surface_code, surface_name)
+                                         SegmentKind, surface_code, surface_name)
 from casescan_planner.core.plan import PlanOptions, Ring, ScanPlan
 from casescan_planner.core.scanner import ScannerModel
 from casescan_planner.errors import PlannerError
@@ -137,24 +137,42 @@ def ring_to_msg(ring: Ring) -> ScanRing:
     msg.rise_length = float(ring.rise_length)
     msg.first_pose = int(ring.first_pose)
     msg.pose_count = int(ring.pose_count)
+    msg.standoff = float(ring.standoff)
     return msg
+
+
+def plan_frame(plan: ScanPlan, frame_id: str = '') -> str:
+    """Frame of a plan's poses: ``frame_id``, else the plan's, else its casing's.
+
+    :param plan: the plan.
+    :param frame_id: explicit frame ('' = none).
+    :returns: the frame id (``'workpiece'`` when nothing names one).
+    """
+    if frame_id or plan.frame_id:
+        return frame_id or plan.frame_id
+    return plan.casing.cone.frame_id if plan.casing is not None else 'workpiece'
 
 
 def plan_to_msg(plan: ScanPlan, stamp: Optional[Time] = None, frame_id: str = ''
                 ) -> ScanPlanMsg:
     """Core plan -> ``casescan_msgs/ScanPlan`` (every field filled).
 
+    A plan without casing or scanner (decoded from a message that gave none) gets the empty
+    ``CasingGeometry`` / all-zero ``ScannerModel`` back.
+
     :param plan: the plan.
     :param stamp: header stamp (default zero time).
-    :param frame_id: header frame ('' = the casing's frame).
+    :param frame_id: header frame ('' = :func:`plan_frame`).
     :returns: the message.
     """
-    frame = frame_id or plan.casing.cone.frame_id
+    frame = plan_frame(plan, frame_id)
     msg = ScanPlanMsg()
     msg.header = Header(stamp=stamp or Time(), frame_id=frame)
     msg.method = plan.method
-    msg.casing = casing_to_msg(plan.casing, frame)
-    msg.scanner = scanner_to_msg(plan.scanner)
+    if plan.casing is not None:
+        msg.casing = casing_to_msg(plan.casing, frame)
+    if plan.scanner is not None:
+        msg.scanner = scanner_to_msg(plan.scanner)
     msg.speed = float(plan.speed)
     msg.adjust_time = float(plan.adjust_time)
     msg.rings = [ring_to_msg(r) for r in plan.rings]
@@ -172,66 +190,107 @@ def plan_to_msg(plan: ScanPlan, stamp: Optional[Time] = None, frame_id: str = ''
     return msg
 
 
-def plan_from_msg(msg: ScanPlanMsg) -> ScanPlan:
-    """``casescan_msgs/ScanPlan`` -> core plan (for consumers of ``scan_plan``).
-
-    The casing is rebuilt from ``msg.casing`` (a mesh casing only if its file is readable
-    here); ring fields that the message does not carry (adjust angle, Eq. 2 length) are
-    recomputed from the ring's postures and radii.
-
-    :param msg: the message.
-    :returns: the plan.
-    :raises PlannerError: if the arrays have inconsistent lengths or the casing is invalid.
-    """
-    n = len(msg.poses)
-    for name in ('segment_kinds', 'trigger', 'ring_index'):
-        if len(getattr(msg, name)) != n:
-            raise PlannerError(f'ScanPlan.{name} has {len(getattr(msg, name))} entries for '
-                               f'{n} poses')
-    if msg.positioner_yaw and len(msg.positioner_yaw) != n:
-        raise PlannerError(f'ScanPlan.positioner_yaw has {len(msg.positioner_yaw)} entries '
-                           f'for {n} poses')
-    casing = casing_from_msg(msg.casing, msg.header.frame_id or 'workpiece')
-    scanner = scanner_from_msg(msg.scanner)
-    pos = np.array([[p.position.x, p.position.y, p.position.z] for p in msg.poses],
+def _pose_arrays(poses: Sequence[Any]) -> Tuple[np.ndarray, np.ndarray]:
+    """Positions ``(N, 3)`` m and quaternions ``(N, 4)`` (x, y, z, w) of pose messages."""
+    pos = np.array([[p.position.x, p.position.y, p.position.z] for p in poses],
                    dtype=float).reshape(-1, 3)
     quat = np.array([[p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w]
-                     for p in msg.poses], dtype=float).reshape(-1, 4)
-    rings: List[Ring] = []
-    beta = casing.cone.cone_angle
-    for r in msg.rings:
-        surface = surface_name(int(r.surface))
-        n_sides = max(int(r.postures), 1)
-        sign = 1.0 if surface == 'outer' else -1.0
-        # the ring's own standoff (plans may view rings from different distances)
-        aw = sign * (float(r.path_radius) - float(r.radius)) / math.cos(beta)
-        if not (math.isfinite(aw) and aw > 0.0 and abs(aw - scanner.standoff) > 1e-9):
-            aw = scanner.standoff
-        rings.append(Ring(index=int(r.index), surface=surface, height=float(r.height),
-                          radius=float(r.radius), path_radius=float(r.path_radius),
-                          deflection_angle=float(r.deflection_angle), postures=int(r.postures),
-                          scan_length=float(r.scan_length), rise_length=float(r.rise_length),
-                          first_pose=int(r.first_pose), pose_count=int(r.pose_count),
-                          scanner_height=float(r.height) - sign * aw * math.sin(beta),
-                          adjust_angle=2.0 * math.pi / n_sides,
-                          scan_length_eq2=n_sides * (float(r.radius) + sign * aw)
-                          * math.tan(float(r.deflection_angle))))
-    kinds = np.array(list(msg.segment_kinds), dtype=np.uint8)
+                     for p in poses], dtype=float).reshape(-1, 4)
+    return pos, quat
+
+
+def _per_pose(msg: Any, name: str, dtype: Any, n: int, optional: bool = False) -> np.ndarray:
+    """Return a per-pose array field of a ScanPlan message, checked: one value per pose.
+
+    :param optional: the field may also be empty.
+    :raises PlannerError: on another length.
+    """
+    values = np.asarray(getattr(msg, name), dtype=dtype).reshape(-1)
+    if len(values) != n and not (optional and len(values) == 0):
+        allowed = f'{n}' + (' or 0' if optional else '')
+        raise PlannerError(f'ScanPlan.{name} has {len(values)} entries for {n} poses; it needs '
+                           f'{allowed} (one per pose)')
+    return values
+
+
+def _ring_from_msg(r: Any, k: int, positions: np.ndarray) -> Ring:
+    """``ScanRing`` message number ``k`` -> core ring.
+
+    Not in the message: the scanner height is the z of the ring's first pose (the ring's
+    path lies in that plane), the adjust angle is ``2 pi / postures``, the Eq. 2 length
+    follows from the standoff (0 when that is not given), ``gamma_max`` is 0.
+
+    :raises PlannerError: on a bad surface code or a pose range outside the plan.
+    """
+    first, count = int(r.first_pose), int(r.pose_count)
+    if first + count > len(positions):
+        raise PlannerError(f'ScanPlan.rings[{k}] holds poses {first}..{first + count - 1}, '
+                           f'the plan has {len(positions)} poses')
+    surface = surface_name(int(r.surface))
+    postures = int(r.postures)
+    # bags recorded before ScanRing had a standoff field decode without it
+    aw = float(getattr(r, 'standoff', 0.0))
+    sign = 1.0 if surface == 'outer' else -1.0
+    gamma = float(r.deflection_angle)
+    return Ring(index=int(r.index), surface=surface, height=float(r.height),
+                radius=float(r.radius), path_radius=float(r.path_radius),
+                deflection_angle=gamma, postures=postures, scan_length=float(r.scan_length),
+                rise_length=float(r.rise_length), first_pose=first, pose_count=count,
+                scanner_height=float(positions[first, 2]) if count else 0.0,
+                adjust_angle=2.0 * math.pi / postures if postures else 0.0,
+                scan_length_eq2=(postures * (float(r.radius) + sign * aw) * math.tan(gamma)
+                                 if aw > 0.0 else 0.0),
+                standoff=aw)
+
+
+def plan_from_msg(msg: Any) -> ScanPlan:
+    """``casescan_msgs/ScanPlan`` -> core plan: the one decoder of plan messages.
+
+    Works on every object with the message's field names: rclpy messages (``scan_plan``
+    subscribers, action goals) and messages deserialized by rosbags from a bag (the report).
+    Everything the message holds is kept: casing (built from ``msg.casing``; a mesh casing
+    needs its file readable here), scanner, rings with their standoffs, per-pose kinds,
+    trigger flags, ring indices and positioner yaw, totals, method and frame. An empty
+    ``CasingGeometry`` gives ``casing=None``, an all-zero ``ScannerModel`` ``scanner=None``
+    (hand-made plans). A plan without poses decodes to a plan of length 0.
+
+    :param msg: the message.
+    :returns: the plan (not band-checked: it is the sender's plan as it is).
+    :raises PlannerError: naming the field when the per-pose arrays disagree with the poses,
+        a segment kind or surface code is unknown, a ring's poses lie outside the plan, or
+        the casing or scanner is invalid.
+    """
+    pos, quat = _pose_arrays(msg.poses)
+    n = len(pos)
+    kinds = _per_pose(msg, 'segment_kinds', np.int64, n)
+    bad = ~np.isin(kinds, [int(k) for k in SegmentKind])
+    if np.any(bad):
+        i = int(np.argmax(bad))
+        raise PlannerError(f'ScanPlan.segment_kinds[{i}] = {int(kinds[i])} is not a segment '
+                           f'kind; allowed {int(min(SegmentKind))}..{int(max(SegmentKind))} '
+                           '(ScanPlan.KIND_*)')
+    kinds = kinds.astype(np.uint8)
+    trigger = _per_pose(msg, 'trigger', bool, n)
+    ring_index = _per_pose(msg, 'ring_index', np.int64, n)
+    yaw = _per_pose(msg, 'positioner_yaw', float, n, optional=True)
+    frame = str(msg.header.frame_id)
+    casing = None if casing_msg_is_empty(msg.casing) else \
+        casing_from_msg(msg.casing, frame or 'workpiece')
+    scanner = None if scanner_msg_is_empty(msg.scanner) else scanner_from_msg(msg.scanner)
+    rings = [_ring_from_msg(r, k, pos) for k, r in enumerate(msg.rings)]
     seg = np.concatenate([[0.0], np.linalg.norm(np.diff(pos, axis=0), axis=1)]) if n else \
         np.zeros(0)
-    transfer = float(seg[(kinds == APPROACH) | (kinds == RETREAT)].sum()) if n else 0.0
-    return ScanPlan(positions=pos, quaternions=quat, kinds=kinds,
-                    trigger=np.array(list(msg.trigger), dtype=bool),
-                    ring_index=np.array(list(msg.ring_index), dtype=np.int64),
-                    positioner_yaw=(np.array(list(msg.positioner_yaw), dtype=float)
-                                    if msg.positioner_yaw else None),
+    transfer = float(seg[(kinds == APPROACH) | (kinds == RETREAT)].sum())
+    return ScanPlan(positions=pos, quaternions=quat, kinds=kinds, trigger=trigger,
+                    ring_index=ring_index, positioner_yaw=yaw if len(yaw) else None,
                     rings=rings, scan_length=float(msg.scan_length),
                     rise_length=float(msg.rise_length), path_length=float(msg.path_length),
                     posture_count=int(msg.posture_count),
                     estimated_duration=float(msg.estimated_duration), speed=float(msg.speed),
-                    adjust_time=float(msg.adjust_time), method=msg.method, casing=casing,
-                    scanner=scanner, transfer_length=transfer,
-                    scan_length_eq2=float(sum(r.scan_length_eq2 for r in rings)))
+                    adjust_time=float(msg.adjust_time), method=str(msg.method),
+                    casing=casing, scanner=scanner, transfer_length=transfer,
+                    scan_length_eq2=float(sum(r.scan_length_eq2 for r in rings)),
+                    notes=tuple(getattr(casing, 'notes', ())), frame_id=frame)
 
 
 def plan_to_pose_array(plan: ScanPlan, stamp: Optional[Time] = None, frame_id: str = ''
@@ -240,11 +299,11 @@ def plan_to_pose_array(plan: ScanPlan, stamp: Optional[Time] = None, frame_id: s
 
     :param plan: the plan.
     :param stamp: header stamp.
-    :param frame_id: header frame ('' = the casing's frame).
+    :param frame_id: header frame ('' = :func:`plan_frame`).
     :returns: the pose array.
     """
     msg = PoseArray()
-    msg.header = Header(stamp=stamp or Time(), frame_id=frame_id or plan.casing.cone.frame_id)
+    msg.header = Header(stamp=stamp or Time(), frame_id=plan_frame(plan, frame_id))
     msg.poses = [pose_msg(p, q) for p, q in zip(plan.positions, plan.quaternions)]
     return msg
 
@@ -298,11 +357,11 @@ def plan_markers(plan: ScanPlan, stamp: Optional[Time] = None, frame_id: str = '
 
     :param plan: the plan.
     :param stamp: header stamp.
-    :param frame_id: frame ('' = the casing's frame).
+    :param frame_id: frame ('' = :func:`plan_frame`).
     :param namespace: marker namespace.
     :returns: the marker array.
     """
-    frame = frame_id or plan.casing.cone.frame_id
+    frame = plan_frame(plan, frame_id)
     header = Header(stamp=stamp or Time(), frame_id=frame)
     out = MarkerArray()
     clear = Marker(header=header, ns=namespace, id=0, action=Marker.DELETEALL)

@@ -1,9 +1,22 @@
 """Tests of casescan_planner.conversions: message constants and the plan decoder."""
+import math
+import re
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
 import pytest
 from casescan_msgs.msg import ScanPlan as ScanPlanMsg
 from casescan_msgs.msg import ScanRing
+from geometry_msgs.msg import Pose
 
+from casescan_planner.conversions import plan_from_msg, plan_to_msg
+from casescan_planner.core.casing import (ConeCasing, MeshCasing, casing_from_parameters,
+                                          paper_casing)
 from casescan_planner.core.kinds import SURFACES, SegmentKind, surface_code, surface_name
+from casescan_planner.core.plan import (PlanOptions, assemble_plan, paper_options, plan_scan,
+                                        ring_specs)
+from casescan_planner.core.scanner import paper_scanner
 from casescan_planner.errors import PlannerError
 
 
@@ -29,3 +42,136 @@ def test_unknown_surfaces_are_refused():
         surface_name(2)
     with pytest.raises(PlannerError, match='surface must be one of'):
         surface_code('top')
+
+
+# ---------------------------------------------------------------- the plan decoder
+@pytest.fixture(scope='module')
+def planned():
+    """A planned plan with what a message can carry: both walls, per-ring standoffs, yaw.
+
+    Rings are viewed from three different standoffs (as the optimized method does) and the
+    positioner turns between rings, so every field of the message differs from its default.
+    """
+    casing = paper_casing(with_features=True)
+    scanner = paper_scanner()
+    options = paper_options(4, surfaces='both')
+    specs, _ = ring_specs(casing, scanner, options)
+    aws = [(0.27, 0.30, 0.33)[k % 3] for k in range(len(specs))]
+    plan = assemble_plan(casing, scanner, options, specs, [math.radians(6.0)] * len(specs),
+                         method='paper', standoffs=aws)
+    yaw = 0.25 * plan.ring_index.astype(float)
+    return replace(plan, positioner_yaw=yaw, frame_id='workpiece')
+
+
+def _typestore():
+    """rosbags typestore of ROS 2 Jazzy plus casescan_msgs from its .msg files (as bags)."""
+    from ament_index_python.packages import get_package_share_directory
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    types = {}
+    for path in sorted((Path(get_package_share_directory('casescan_msgs')) / 'msg')
+                       .glob('*.msg')):
+        types.update(get_types_from_msg(path.read_text(), f'casescan_msgs/msg/{path.stem}'))
+    store.register(types)
+    return store
+
+
+def _via_rosbags(msg):
+    """The rclpy message serialized to CDR and deserialized by rosbags."""
+    from rclpy.serialization import serialize_message
+
+    out = _typestore().deserialize_cdr(serialize_message(msg), 'casescan_msgs/msg/ScanPlan')
+    assert type(out).__module__.startswith('rosbags')  # really not the rclpy class
+    return out
+
+
+def _assert_same_plan(got, want, exact_rings=True):
+    for name in ('positions', 'quaternions', 'kinds', 'trigger', 'ring_index',
+                 'positioner_yaw'):
+        np.testing.assert_array_equal(getattr(got, name), getattr(want, name), err_msg=name)
+    assert got.kinds.dtype == np.uint8 and got.trigger.dtype == bool
+    for name in ('scan_length', 'rise_length', 'path_length', 'posture_count',
+                 'estimated_duration', 'speed', 'adjust_time', 'method', 'frame_id'):
+        assert getattr(got, name) == getattr(want, name), name
+    assert got.transfer_length == pytest.approx(want.transfer_length, rel=1e-12)
+    assert got.casing == want.casing and got.scanner == want.scanner
+    assert len(got.rings) == len(want.rings)
+    for a, b in zip(got.rings, want.rings):
+        if exact_rings:
+            # everything but the field model's bound, which no message carries
+            assert replace(a, gamma_max=b.gamma_max) == b
+        else:
+            assert a == b
+
+
+def test_plan_round_trip_rclpy_and_rosbags(planned):
+    msg = plan_to_msg(planned)
+    assert sorted({r.standoff for r in msg.rings}) == [0.27, 0.30, 0.33]
+    from_rclpy = plan_from_msg(msg)
+    from_bag = plan_from_msg(_via_rosbags(msg))
+    _assert_same_plan(from_rclpy, planned)
+    _assert_same_plan(from_bag, from_rclpy, exact_rings=False)
+    # the decoded rings know their standoffs: path radius and height follow them exactly
+    beta = planned.casing.cone_angle
+    for ring in from_bag.rings:
+        sign = 1.0 if ring.surface == 'outer' else -1.0
+        assert ring.path_radius == pytest.approx(ring.radius + sign * ring.standoff
+                                                 * math.cos(beta), abs=1e-12)
+        assert ring.scanner_height == pytest.approx(ring.height - sign * ring.standoff
+                                                    * math.sin(beta), abs=1e-12)
+
+
+def test_mesh_casing_plan_round_trip(tmp_path):
+    path = tmp_path / 'cone.stl'
+    ConeCasing(0.3, 0.4, math.radians(10), 0.005).mesh(0.02).export(str(path))
+    casing = casing_from_parameters(0, 0, 0, 0, mesh_file=str(path))
+    plan = plan_scan(casing, paper_scanner(), PlanOptions(method='model', surfaces='outer'))
+    msg = plan_to_msg(plan)
+    for decoded in (plan_from_msg(msg), plan_from_msg(_via_rosbags(msg))):
+        assert isinstance(decoded.casing, MeshCasing) and decoded.casing.path == str(path)
+        assert decoded.casing.cone == plan.casing.cone
+        np.testing.assert_array_equal(decoded.positions, plan.positions)
+
+
+def test_hand_made_plan_without_casing_or_scanner():
+    """Plans made by hand (tests, other tools) name no casing or scanner: None, not a guess."""
+    msg = ScanPlanMsg()
+    msg.header.frame_id = 'workpiece'
+    msg.poses = [Pose(), Pose()]
+    for p in msg.poses:
+        p.orientation.w = 1.0
+    msg.poses[1].position.x = 0.1
+    msg.segment_kinds = [SegmentKind.APPROACH, SegmentKind.SCAN]
+    msg.trigger = [False, True]
+    msg.ring_index = [0, 0]
+    msg.speed, msg.adjust_time = 0.04, 0.5
+    for decoded in (plan_from_msg(msg), plan_from_msg(_via_rosbags(msg))):
+        assert decoded.casing is None and decoded.scanner is None
+        assert len(decoded) == 2 and decoded.positioner_yaw is None
+        assert decoded.transfer_length == 0.0  # the approach is into pose 0
+        again = plan_to_msg(decoded)
+        assert again.casing.bottom_radius == 0.0 and again.scanner.standoff == 0.0
+    assert len(plan_from_msg(ScanPlanMsg())) == 0
+
+
+@pytest.mark.parametrize('change, words', [
+    (lambda m: setattr(m, 'segment_kinds', [0]), 'segment_kinds has 1 entries for 2 poses'),
+    (lambda m: setattr(m, 'trigger', [True]), 'trigger has 1 entries'),
+    (lambda m: setattr(m, 'ring_index', [0, 0, 0]), 'ring_index has 3 entries'),
+    (lambda m: setattr(m, 'positioner_yaw', [0.1]), 'positioner_yaw has 1 entries for 2 '
+     'poses; it needs 2 or 0'),
+    (lambda m: setattr(m, 'segment_kinds', [0, 7]), 'segment_kinds[1] = 7 is not a segment'),
+    (lambda m: m.rings.append(ScanRing(surface=3, pose_count=1)), 'surface code'),
+    (lambda m: m.rings.append(ScanRing(first_pose=1, pose_count=2)), 'rings[0] holds poses'),
+    (lambda m: setattr(m.scanner, 'standoff', 0.5), 'scanner'),
+])
+def test_bad_plan_messages_are_refused_with_the_field(change, words):
+    msg = ScanPlanMsg()
+    msg.poses = [Pose(), Pose()]
+    msg.segment_kinds = [0, 0]
+    msg.trigger = [True, True]
+    msg.ring_index = [0, 0]
+    change(msg)
+    with pytest.raises(PlannerError, match=re.escape(words)):
+        plan_from_msg(msg)

@@ -1,5 +1,8 @@
 """Conversions between the simulator core types and ROS messages (the only such module).
 
+Plan messages are decoded by the planner's one decoder,
+:func:`casescan_planner.conversions.plan_from_msg`.
+
 Poses are scanner poses in the workpiece frame (``(4, 4)`` transforms in the core,
 ``geometry_msgs/Pose`` in messages); quaternions (x, y, z, w); times in s (core) and
 ``builtin_interfaces/Time`` (messages).
@@ -12,17 +15,14 @@ from typing import Any, Optional, Sequence
 import numpy as np
 from builtin_interfaces.msg import Time
 from casescan_msgs.action import ExecuteScan
-from casescan_msgs.msg import ScanPlan as ScanPlanMsg
 from casescan_msgs.msg import ScanProgress
-from geometry_msgs.msg import Pose, PoseArray, PoseStamped
+from geometry_msgs.msg import Pose, PoseStamped
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, PointCloud2, PointField
 
 from casescan_planner.core import transforms as tf
 from casescan_scanner_sim.core import executor as ex
 from casescan_scanner_sim.core import pointcloud as pc
-from casescan_scanner_sim.core.pose_path import PosePath
-from casescan_scanner_sim.errors import ExecutionError
 
 #: ScanProgress state of each executor outcome.
 PROGRESS_STATE = {ex.RUNNING: ScanProgress.STATE_RUNNING,
@@ -40,44 +40,6 @@ def time_msg(seconds: float) -> Time:
 def clock_msg(seconds: float) -> Clock:
     """``rosgraph_msgs/Clock`` of a time in s."""
     return Clock(clock=time_msg(seconds))
-
-
-def _poses_arrays(poses: Sequence[Pose]) -> tuple:
-    """Positions ``(N, 3)`` and quaternions ``(N, 4)`` of ``geometry_msgs/Pose`` items."""
-    pos = np.array([[p.position.x, p.position.y, p.position.z] for p in poses],
-                   dtype=float).reshape(-1, 3)
-    quat = np.array([[p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w]
-                     for p in poses], dtype=float).reshape(-1, 4)
-    return pos, quat
-
-
-def path_from_plan_msg(msg: ScanPlanMsg) -> PosePath:
-    """Core path of a ``casescan_msgs/ScanPlan`` (the fields the simulator executes).
-
-    :raises ExecutionError: when the per-pose arrays disagree with the poses.
-    """
-    pos, quat = _poses_arrays(msg.poses)
-    n = len(pos)
-    kinds = np.asarray(msg.segment_kinds, dtype=np.uint8)
-    trig = np.asarray(msg.trigger, dtype=bool)
-    ring = np.asarray(msg.ring_index, dtype=np.int64)
-    if len(ring) == 0:
-        ring = np.zeros(n, dtype=np.int64)
-    if kinds.shape != (n,) or trig.shape != (n,) or ring.shape != (n,):
-        raise ExecutionError(f'plan arrays disagree: {n} poses, {len(kinds)} segment_kinds, '
-                             f'{len(trig)} trigger flags, {len(ring)} ring indices')
-    yaw = np.asarray(msg.positioner_yaw, dtype=float)
-    if len(yaw) not in (0, n):
-        raise ExecutionError(f'positioner_yaw must be empty or have one value per pose '
-                             f'({n}), got {len(yaw)}')
-    return PosePath(pos, quat, kinds, trig, ring, yaw if len(yaw) else None,
-                    float(msg.speed), float(msg.adjust_time))
-
-
-def path_from_pose_array(msg: PoseArray, speed: float, adjust_time: float) -> PosePath:
-    """Core path of a ``geometry_msgs/PoseArray``: every move a scan move."""
-    pos, quat = _poses_arrays(msg.poses)
-    return PosePath.scan_moves(pos, quat, speed, adjust_time)
 
 
 def pose_msg(T: np.ndarray) -> Pose:

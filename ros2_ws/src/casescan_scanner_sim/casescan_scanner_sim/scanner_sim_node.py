@@ -19,7 +19,7 @@ from typing import Any, List, Optional
 import numpy as np
 from casescan_msgs.action import ExecuteScan
 from casescan_msgs.msg import IoState, ScanPlan, ScanProgress
-from geometry_msgs.msg import PoseArray, PoseStamped
+from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
@@ -34,12 +34,14 @@ from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
 from casescan_common.node import run_node
+from casescan_planner.conversions import plan_from_msg
 from casescan_planner.core import transforms as tf
 from casescan_planner.core.kinds import SCAN
+from casescan_planner.core.plan import ScanPlan as ScanPlanCore
+from casescan_planner.errors import PlannerError
 from casescan_scanner_sim import conversions as cv
 from casescan_scanner_sim.core import executor as ex
 from casescan_scanner_sim.core import motion as mo
-from casescan_scanner_sim.core.pose_path import PosePath
 from casescan_scanner_sim.core.tracker import TrackerModel
 from casescan_scanner_sim.errors import SimError
 
@@ -74,7 +76,8 @@ class ScannerSimNode(Node):
         self._hb_lock = threading.Lock()
         self._stop = threading.Event()
         self._busy = False
-        self._latest_plan: Optional[Any] = None
+        # the one way a plan comes in besides a goal's own: the latest scan_plan message
+        self._latest_plan: Optional[ScanPlanCore] = None
         self._latest_plan_source = ''
         self._io_trigger = False
         self._io_state: Optional[IoState] = None
@@ -110,8 +113,6 @@ class ScannerSimNode(Node):
         self._outputs: dict = {}
 
         self.create_subscription(ScanPlan, 'scan_plan', self._on_plan, latched,
-                                 callback_group=sub_group)
-        self.create_subscription(PoseArray, 'scan_path', self._on_path, latched,
                                  callback_group=sub_group)
         self.create_subscription(Bool, 'io/scanner/trigger', self._on_trigger, latched,
                                  callback_group=sub_group)
@@ -337,29 +338,18 @@ class ScannerSimNode(Node):
 
     # ------------------------------------------------------------------ inputs
     def _on_plan(self, msg: ScanPlan) -> None:
+        """Keep the latest plan of ``scan_plan`` (a refused one leaves no plan, and why)."""
         try:
-            path = cv.path_from_plan_msg(msg)
-        except SimError as exc:
-            self.get_logger().error(f'scan_plan ignored: {exc}')
-            return
+            plan: Optional[ScanPlanCore] = plan_from_msg(msg)
+            source = f'scan_plan ({len(msg.poses)} poses, {msg.method})'
+        except PlannerError as exc:
+            plan, source = None, f'scan_plan refused ({exc})'
         with self._lock:
-            self._latest_plan = path
-            self._latest_plan_source = f'scan_plan ({len(msg.poses)} poses, {msg.method})'
-        self.get_logger().info(f'received {self._latest_plan_source}')
-
-    def _on_path(self, msg: PoseArray) -> None:
-        path = cv.path_from_pose_array(msg, 0.04, 0.5)
-        with self._lock:
-            latest = self._latest_plan
-            if (latest is not None and not isinstance(latest, PosePath)
-                    or self._latest_plan_source.startswith('scan_plan')) \
-                    and latest is not None and len(latest.kinds) == len(msg.poses):
-                # the planner publishes scan_plan and scan_path together: the plan (with
-                # segment kinds and trigger flags) wins over the bare path of the same poses
-                return
-            self._latest_plan = path
-            self._latest_plan_source = f'scan_path ({len(msg.poses)} poses, all scan moves)'
-        self.get_logger().info(f'received {self._latest_plan_source}')
+            self._latest_plan, self._latest_plan_source = plan, source
+        if plan is not None:  # rclpy: one severity per logging call site
+            self.get_logger().info(f'received {source}')
+        else:
+            self.get_logger().error(f'received {source}')
 
     def _on_trigger(self, msg: Bool) -> None:
         self._io_trigger = bool(msg.data)
@@ -561,17 +551,17 @@ class ScannerSimNode(Node):
         goal = goal_handle.request
         if len(goal.plan.poses) > 0:
             try:
-                plan = cv.path_from_plan_msg(goal.plan)
-            except SimError as exc:
+                plan = plan_from_msg(goal.plan)
+            except PlannerError as exc:
                 return self._abort(goal_handle, f'bad plan in the goal: {exc}')
             source = f'goal plan ({len(goal.plan.poses)} poses)'
         else:
             with self._lock:
                 plan, source = self._latest_plan, self._latest_plan_source
             if plan is None:
-                return self._abort(goal_handle, 'no plan: the goal has no poses and no plan was '
-                                   'received on scan_plan or scan_path')
-        n = len(plan.kinds)
+                return self._abort(goal_handle, 'no plan: the goal has no poses and ' + (
+                    f'the latest {source}' if source else 'no plan was received on scan_plan'))
+        n = len(plan)
         if n == 0:
             return self._abort(goal_handle, f'empty plan ({source}): nothing to execute')
         k = int(goal.start_index)

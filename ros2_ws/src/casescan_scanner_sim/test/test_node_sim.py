@@ -83,6 +83,15 @@ def test_execute_plan_points_and_bad_goals(sim, ros_node):
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
     pub = node.create_publisher(ScanPlan, 'scan_plan', latched)
+    # a latest plan that does not decode leaves no plan, and the empty goal says why
+    bad = _plan_msg()
+    bad.trigger = [True]
+    pub.publish(bad)
+    ros_node.spin_for(1.0)
+    handle, _ = _goal(ros_node, client)
+    res = ros_node.wait_future(handle.get_result_async(), 10.0).result
+    assert not res.success and 'scan_plan refused' in res.message, res.message
+    assert 'ScanPlan.trigger has 1 entries for 3 poses' in res.message, res.message
     pub.publish(_plan_msg())
     ros_node.spin_for(1.0)
 

@@ -1,212 +1,30 @@
-"""The scan session report: read a bag (rosbags only), measure coverage and wall thickness.
+"""The scan session report: coverage, wall thickness and timing of measured points.
 
-Two entry points:
-
-- :func:`build_report` works from arrays (measured points, a design casing, optional plan and
-  status data), so that tests and other tools can feed it directly;
-- :func:`report_from_bag` reads a session bag (recovering it first if the recorder was killed),
-  builds the report and writes it: ``summary.json``, ``report.md``, PNG figures and the merged
-  point cloud ``points.ply``.
-
-Topics are matched by name relative to the session namespace: ``points`` matches ``points``
-and ``/casescan/points``.
+:func:`build_report` works from arrays and core types (measured points, the design casing,
+optionally the :class:`casescan_planner.core.plan.ScanPlan` and status records), so that
+tests and other tools can feed it directly; :func:`write_report` writes ``summary.json``,
+``report.md``, PNG figures and the merged point cloud ``points.ply``. Reading a session
+bag into these inputs is :mod:`casescan_bringup.session_bag` (``report_from_bag``).
 """
 from __future__ import annotations
 
 import json
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Optional, Sequence
 
 import numpy as np
 
-from casescan_planner.core.kinds import SCAN, SURFACES
+from casescan_planner.core.kinds import SURFACES
+from casescan_planner.core.plan import ScanPlan
 
-from ..errors import BagError, ReportError
+from ..errors import ReportError
 from . import figures
-from .bag import ensure_readable
-from .cloud import cloud_fields, cloud_problem
 from .coverage import INNER, OUTER, STRAY, WallCoverage, classify_points, wall_coverage
-from .design import DesignCasing, casing_from_geometry
+from .design import DesignCasing
 from .thickness import ThicknessMap, wall_thickness
-
-
-@dataclass
-class PlanInfo:
-    """What the report uses of a ``casescan_msgs/ScanPlan`` (SI units, workpiece frame).
-
-    :ivar positions: (P, 3) scanner positions, m.
-    :ivar ring_index: (P,) ring of each pose.
-    :ivar segment_kinds: (P,) ScanPlan.KIND_* of the motion into each pose.
-    :ivar trigger: (P,) scanner triggered on that motion.
-    """
-
-    method: str
-    casing: dict[str, Any]
-    positions: np.ndarray
-    ring_index: np.ndarray
-    segment_kinds: np.ndarray
-    trigger: np.ndarray
-    rings: list[dict[str, Any]]
-    scan_length: float
-    rise_length: float
-    path_length: float
-    posture_count: int
-    estimated_duration: float
-    speed: float
-    adjust_time: float
-
-
-@dataclass
-class SessionData:
-    """Everything read from a session bag.
-
-    :ivar points: (N, 3) merged measured points, workpiece frame, m.
-    :ivar intensity: (N,) or None.
-    :ivar status: sim/status messages as dicts (last one last).
-    :ivar io_events: io/events messages as dicts.
-    :ivar topic_counts: messages per topic in the bag.
-    :ivar clouds: PointCloud2 messages; ``malformed_clouds`` of them were skipped.
-    :ivar clock_span: last minus first /clock time, s (0 without /clock).
-    :ivar bag_duration: receive time span of the bag, s.
-    :ivar recovered: the bag was not closed and had to be recovered.
-    """
-
-    points: np.ndarray
-    intensity: Optional[np.ndarray]
-    plan: Optional[PlanInfo]
-    status: list[dict[str, Any]] = field(default_factory=list)
-    io_events: list[dict[str, Any]] = field(default_factory=list)
-    topic_counts: dict[str, int] = field(default_factory=dict)
-    clouds: int = 0
-    malformed_clouds: int = 0
-    malformed_reasons: list[str] = field(default_factory=list)
-    clock_span: float = 0.0
-    bag_duration: float = 0.0
-    recovered: bool = False
-    recovery_lost_bytes: int = 0
-
-
-def _topic_is(topic: str, name: str) -> bool:
-    return topic == name or topic.endswith('/' + name.lstrip('/'))
-
-
-def _plan_from_msg(msg: Any) -> PlanInfo:
-    c = msg.casing
-    positions = np.array([[p.position.x, p.position.y, p.position.z] for p in msg.poses],
-                         dtype=float).reshape(-1, 3)
-    rings = [{'index': int(r.index), 'surface': 'inner' if int(r.surface) == 1 else 'outer',
-              'height': float(r.height), 'radius': float(r.radius),
-              'path_radius': float(r.path_radius),
-              'deflection_angle': float(r.deflection_angle), 'postures': int(r.postures),
-              'scan_length': float(r.scan_length), 'rise_length': float(r.rise_length)}
-             for r in msg.rings]
-    n = len(positions)
-
-    def arr(values: Any, dtype: Any, default: Any) -> np.ndarray:
-        a = np.asarray(values, dtype=dtype).reshape(-1)
-        return a if len(a) == n else np.full(n, default, dtype=dtype)
-
-    return PlanInfo(
-        method=str(msg.method),
-        casing={'bottom_radius': float(c.bottom_radius), 'height': float(c.height),
-                'cone_angle': float(c.cone_angle), 'wall_thickness': float(c.wall_thickness),
-                'with_features': bool(c.with_features), 'mesh_file': str(c.mesh_file),
-                'frame_id': str(c.frame_id)},
-        positions=positions, ring_index=arr(msg.ring_index, np.int64, 0),
-        segment_kinds=arr(msg.segment_kinds, np.int64, SCAN),
-        trigger=arr(msg.trigger, bool, False), rings=rings,
-        scan_length=float(msg.scan_length), rise_length=float(msg.rise_length),
-        path_length=float(msg.path_length), posture_count=int(msg.posture_count),
-        estimated_duration=float(msg.estimated_duration), speed=float(msg.speed),
-        adjust_time=float(msg.adjust_time))
-
-
-def _stamp(t: Any) -> float:
-    return float(t.sec) + 1e-9 * float(t.nanosec)
-
-
-def load_session(bag_dir: Path) -> SessionData:
-    """Read a session bag: plan, merged points, status, I/O events, clock, counts.
-
-    A bag left without ``metadata.yaml`` by a killed recorder is recovered first.
-
-    :param bag_dir: rosbag2 directory.
-    :raises BagError: when the directory is not a readable bag.
-    """
-    from rosbags.highlevel import AnyReader
-
-    bag_dir = Path(bag_dir)
-    recovery = ensure_readable(bag_dir)
-    chunks: list[np.ndarray] = []
-    intens: list[np.ndarray] = []
-    data = SessionData(points=np.zeros((0, 3)), intensity=None, plan=None)
-    clock_first: Optional[float] = None
-    clock_last: Optional[float] = None
-    try:
-        reader = AnyReader([bag_dir])
-        reader.open()
-    except Exception as exc:
-        raise BagError(f'cannot read bag {bag_dir}: {exc}') from exc
-    try:
-        data.topic_counts = {c.topic: c.msgcount for c in reader.connections}
-        data.bag_duration = reader.duration * 1e-9 if reader.message_count else 0.0
-        for conn, _stamp_ns, raw in reader.messages():
-            topic = conn.topic
-            try:
-                msg = reader.deserialize(raw, conn.msgtype)
-            except Exception as exc:  # a message that does not decode is skipped, counted
-                if _topic_is(topic, 'points'):
-                    data.malformed_clouds += 1
-                    data.malformed_reasons.append(f'does not decode: {exc}')
-                continue
-            if _topic_is(topic, 'points') and conn.msgtype == 'sensor_msgs/msg/PointCloud2':
-                data.clouds += 1
-                problem = cloud_problem(msg)
-                if problem:
-                    data.malformed_clouds += 1
-                    data.malformed_reasons.append(problem)
-                    continue
-                f = cloud_fields(msg, ('x', 'y', 'z', 'intensity'))
-                if not all(k in f for k in 'xyz'):
-                    data.malformed_clouds += 1
-                    data.malformed_reasons.append('no x, y, z fields')
-                    continue
-                chunks.append(np.column_stack([f['x'], f['y'], f['z']]))
-                if 'intensity' in f:
-                    intens.append(f['intensity'])
-            elif _topic_is(topic, 'scan_plan') and conn.msgtype == 'casescan_msgs/msg/ScanPlan':
-                data.plan = _plan_from_msg(msg)
-            elif _topic_is(topic, 'sim/status'):
-                data.status.append({
-                    'state': int(msg.state), 'pose_index': int(msg.pose_index),
-                    'pose_count': int(msg.pose_count), 'sim_time': float(msg.sim_time),
-                    'points': int(msg.points), 'tracking_losses': int(msg.tracking_losses),
-                    'collisions': int(msg.collisions), 'unreachable': int(msg.unreachable),
-                    'progress': float(msg.progress), 'message': str(msg.message)})
-            elif _topic_is(topic, 'io/events'):
-                data.io_events.append({
-                    'sequence': int(msg.sequence), 'from': str(msg.from_name),
-                    'to': str(msg.to_name), 'cause': str(msg.cause), 'fault': int(msg.fault),
-                    'stamp': _stamp(msg.header.stamp)})
-            elif topic == '/clock' or _topic_is(topic, 'clock'):
-                t = _stamp(msg.clock)
-                clock_first = t if clock_first is None else clock_first
-                clock_last = t
-    finally:
-        reader.close()
-    if chunks:
-        data.points = np.concatenate(chunks).astype(float)
-        if len(intens) == len(chunks):
-            data.intensity = np.concatenate(intens).astype(np.float32)
-    if clock_first is not None and clock_last is not None:
-        data.clock_span = clock_last - clock_first
-    if recovery is not None:
-        data.recovered = True
-        data.recovery_lost_bytes = recovery.lost_bytes
-    return data
 
 
 @dataclass
@@ -224,11 +42,11 @@ class SessionReport:
     walls: dict[str, WallCoverage]
     thickness: Optional[ThicknessMap]
     summary: dict[str, Any]
-    plan: Optional[PlanInfo] = None
+    plan: Optional[ScanPlan] = None
     intensity: Optional[np.ndarray] = None
 
 
-def build_report(points: np.ndarray, casing: DesignCasing, *, plan: Optional[PlanInfo] = None,
+def build_report(points: np.ndarray, casing: DesignCasing, *, plan: Optional[ScanPlan] = None,
                  status: Sequence[dict[str, Any]] = (), io_events: Sequence[dict] = (),
                  spacing: float = 0.001, tolerance: float = 0.001, cell: float = 0.005,
                  surfaces: Sequence[str] = SURFACES,
@@ -238,7 +56,8 @@ def build_report(points: np.ndarray, casing: DesignCasing, *, plan: Optional[Pla
     :param points: (N, 3) measured points, workpiece frame, m.
     :param casing: design casing.
     :param plan: the plan (for path figure and planned time), optional.
-    :param status: sim/status records (see :func:`load_session`), optional.
+    :param status: sim/status records (see :func:`casescan_bringup.session_bag.load_session`),
+        optional.
     :param io_events: io/events records, optional.
     :param spacing: design sample spacing, m.
     :param tolerance: coverage distance, m.
@@ -296,7 +115,8 @@ def build_report(points: np.ndarray, casing: DesignCasing, *, plan: Optional[Pla
             'method': plan.method, 'rings': len(plan.rings), 'poses': int(len(plan.positions)),
             'postures': plan.posture_count, 'scan_length_m': plan.scan_length,
             'rise_length_m': plan.rise_length, 'path_length_m': plan.path_length,
-            'estimated_duration_s': plan.estimated_duration, 'ring_list': plan.rings}
+            'estimated_duration_s': plan.estimated_duration,
+            'ring_list': [asdict(r) for r in plan.rings]}
     if extra:
         summary.update(extra)
     summary['compute_time_s'] = time.perf_counter() - t0
@@ -451,47 +271,14 @@ def write_report(report: SessionReport, out_dir: Path, ply: bool = True) -> dict
     return files
 
 
-def casing_of_plan(plan: Optional[PlanInfo]) -> DesignCasing:
-    """Design casing described by a plan's CasingGeometry.
+def casing_of_plan(plan: Optional[ScanPlan]) -> DesignCasing:
+    """Design casing of a plan: the casing it was planned for.
 
-    :raises ReportError: when there is no plan or its geometry is impossible.
+    :raises ReportError: when there is no plan or the plan names no casing.
     """
     if plan is None:
         raise ReportError('the bag holds no scan_plan message: the casing geometry is unknown')
-    c = plan.casing
-    return casing_from_geometry(c['bottom_radius'], c['height'], c['cone_angle'],
-                                c['wall_thickness'], c['with_features'], c['mesh_file'])
-
-
-def report_from_bag(bag_dir: Path, out_dir: Optional[Path] = None, *, spacing: float = 0.001,
-                    tolerance: float = 0.001, cell: float = 0.005, ply: bool = True,
-                    casing: Optional[DesignCasing] = None) -> tuple[SessionReport,
-                                                                    dict[str, Path]]:
-    """Read a session bag, compute the report and write it.
-
-    :param bag_dir: rosbag2 directory.
-    :param out_dir: where to write (default ``<bag_dir>/../report``).
-    :param casing: design casing (default: from the bag's plan).
-    :returns: the report and the files written.
-    :raises BagError: when the bag cannot be read.
-    :raises ReportError: when the report cannot be computed (no plan and no casing given).
-    """
-    bag_dir = Path(bag_dir)
-    t0 = time.perf_counter()
-    data = load_session(bag_dir)
-    read_s = time.perf_counter() - t0
-    if casing is None:
-        casing = casing_of_plan(data.plan)
-    extra = {'bag': {'path': str(bag_dir), 'topic_counts': data.topic_counts,
-                     'clouds': data.clouds, 'malformed_clouds': data.malformed_clouds,
-                     'malformed_reasons': data.malformed_reasons[:20],
-                     'recovered': data.recovered,
-                     'recovery_lost_bytes': data.recovery_lost_bytes,
-                     'duration_s': data.bag_duration, 'clock_span_s': data.clock_span,
-                     'read_time_s': read_s}}
-    report = build_report(data.points, casing, plan=data.plan, status=data.status,
-                          io_events=data.io_events, spacing=spacing, tolerance=tolerance,
-                          cell=cell, surfaces=SURFACES, extra=extra)
-    report.intensity = data.intensity
-    files = write_report(report, Path(out_dir) if out_dir else bag_dir.parent / 'report', ply)
-    return report, files
+    if plan.casing is None:
+        raise ReportError('the scan_plan names no casing (empty CasingGeometry): the casing '
+                          'geometry is unknown')
+    return plan.casing

@@ -159,6 +159,8 @@ class Ring:
     :param adjust_angle: rotation of each posture adjustment, ``2 pi / n``, rad.
     :param gamma_max: the largest gamma of the field model for this ring (Eq. 10), rad.
     :param scan_length_eq2: the paper's Eq. 2, ``n (R_i +/- AW) tan(gamma)``, m.
+    :param standoff: viewing distance AW of this ring along the wall normal, m (rings of
+        one plan may differ; 0: not known, e.g. a hand-made plan message).
     """
 
     index: int
@@ -176,6 +178,7 @@ class Ring:
     adjust_angle: float = 0.0
     gamma_max: float = 0.0
     scan_length_eq2: float = 0.0
+    standoff: float = 0.0
 
 
 @dataclass
@@ -199,12 +202,15 @@ class ScanPlan:
     :param speed: v, m/s.
     :param adjust_time: t, s.
     :param method: method name.
-    :param casing: the casing planned for.
-    :param scanner: the scanner model.
+    :param casing: the casing planned for; None only in a plan decoded from a message that
+        names none (empty ``CasingGeometry``).
+    :param scanner: the scanner model; None only in a plan decoded from a message that gives
+        none (all-zero ``ScannerModel``).
     :param transfer_length: approach, retreat and transfer motion, m (not in Q).
     :param scan_length_eq2: sum of the paper's Eq. 2 ring lengths, m.
     :param options: the options used.
     :param notes: remarks (e.g. units converted when loading a mesh).
+    :param frame_id: frame of the poses ('' = the casing's frame, normally ``workpiece``).
     """
 
     positions: np.ndarray
@@ -222,12 +228,13 @@ class ScanPlan:
     speed: float
     adjust_time: float
     method: str
-    casing: Casing
-    scanner: ScannerModel
+    casing: Optional[Casing]
+    scanner: Optional[ScannerModel]
     transfer_length: float = 0.0
     scan_length_eq2: float = 0.0
     options: Optional[PlanOptions] = None
     notes: Tuple[str, ...] = field(default_factory=tuple)
+    frame_id: str = ''
 
     def __len__(self) -> int:
         """Return the number of poses."""
@@ -381,7 +388,7 @@ def build_ring(spec: RingSpec, gamma: float, cone_angle: float, scanner: Scanner
                 scan_length=n * side, rise_length=spec.rise, first_pose=first_pose,
                 pose_count=count, scanner_height=z_s, adjust_angle=step,
                 gamma_max=float(gamma_max),
-                scan_length_eq2=n * (spec.radius + sign * aw) * math.tan(gamma))
+                scan_length_eq2=n * (spec.radius + sign * aw) * math.tan(gamma), standoff=aw)
     return ring, pos, rot, kinds
 
 

@@ -1,10 +1,9 @@
 """The simulator's bare scanner path: the fields of a scan plan that the robot program reads.
 
-The executor (:mod:`.executor`) runs the plan it was given minus the poses it skips, with
-transits around the casing (``arc``) in their place; that executed path, and paths
-converted from messages field by field, are :class:`PosePath` objects. A
-:class:`~.motion.MotionProgram` times either a :class:`PosePath` or a core
-``casescan_planner.core.plan.ScanPlan`` (the same fields).
+The executor (:mod:`.executor`) runs the plan it was given (a
+``casescan_planner.core.plan.ScanPlan``, the one plan type) minus the poses it skips, with
+transits around the casing (``arc``) in their place; that executed path is a
+:class:`PosePath`. A :class:`~.motion.MotionProgram` times either (the same fields).
 
 Frames: workpiece frame; m, rad, s.
 """
@@ -15,15 +14,13 @@ from typing import Optional
 
 import numpy as np
 
-from casescan_planner.core.kinds import SCAN
-
 
 @dataclass
 class PosePath:
-    """A bare scanner path with the fields of a core scan plan that the simulator reads.
+    """The path the robot runs: the fields of a scan plan that the program reads, plus arcs.
 
-    Used for the executor's executed path and for plans that do not come from the planner
-    core (``scan_path`` PoseArray messages, messages converted field by field).
+    Not a plan type of its own: plans come in as ``ScanPlan`` (decoded from messages by
+    ``casescan_planner.conversions.plan_from_msg``); the executor derives this path from one.
 
     :param positions: ``(N, 3)`` m, workpiece frame.
     :param quaternions: ``(N, 4)`` (x, y, z, w).
@@ -46,20 +43,3 @@ class PosePath:
     speed: float = 0.04
     adjust_time: float = 0.5
     arc: Optional[np.ndarray] = None
-
-    @classmethod
-    def scan_moves(cls, positions: np.ndarray, quaternions: np.ndarray, speed: float = 0.04,
-                   adjust_time: float = 0.5) -> 'PosePath':
-        """Path in which every move is a scan move (trigger high), one ring.
-
-        :param positions: ``(N, 3)`` m.
-        :param quaternions: ``(N, 4)`` (x, y, z, w).
-        :param speed: scan speed, m/s.
-        :param adjust_time: posture adjustment time, s (unused: no adjustments).
-        :returns: the path (segment 0, the move into pose 0, is a scan move too).
-        """
-        pos = np.asarray(positions, dtype=float).reshape(-1, 3)
-        n = pos.shape[0]
-        return cls(pos, np.asarray(quaternions, dtype=float).reshape(-1, 4),
-                   np.full(n, SCAN, dtype=np.uint8), np.ones(n, dtype=bool),
-                   np.zeros(n, dtype=np.int64), None, float(speed), float(adjust_time))
