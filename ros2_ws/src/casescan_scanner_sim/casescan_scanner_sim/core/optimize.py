@@ -33,7 +33,7 @@ of sight at every sampled scan pose and during every positioner turn and transit
 :func:`verify_plan`); a ring whose samples fail has
 its window narrowed on the failing side and is planned again. The objective, coverage, is
 confirmed with :func:`~.coverage_estimate.estimate_coverage` by the caller or by
-:mod:`casescan_scanner_sim.compare`.
+the coverage study, :mod:`casescan_bringup.coverage_study`.
 
 Frames: plan poses in the workpiece frame; ``psi`` and yaw about the workpiece axis, rad.
 """

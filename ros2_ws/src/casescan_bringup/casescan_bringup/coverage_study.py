@@ -1,11 +1,12 @@
 """Paper vs model vs optimized: coverage, path, postures, time, tracking, collisions.
 
-``python -m casescan_scanner_sim.compare [--full] [--tradeoff] [--spacing M] [--out DIR]``
+``python -m casescan_bringup.coverage_study [--full] [--tradeoff] [--spacing M] [--out DIR]``
 plans the paper's casing (features on, outer + inner walls) with the methods ``'paper'``
-(Table 4), ``'model'`` (Eq. 10 bound) and ``'optimized'`` (:mod:`.core.optimize`) in the
-default cell, estimates each plan's coverage with :mod:`.core.coverage_estimate`
-(``--full`` also runs the frame-by-frame :class:`~.core.executor.ScanExecutor` and
-measures the recorded points with the report's reconstruction rate, :func:`run_executor`),
+(Table 4), ``'model'`` (Eq. 10 bound) and ``'optimized'``
+(:mod:`casescan_scanner_sim.core.optimize`) in the default cell, estimates each plan's
+coverage with :mod:`casescan_scanner_sim.core.coverage_estimate` (``--full`` also runs the
+frame-by-frame :class:`~casescan_scanner_sim.core.executor.ScanExecutor` and measures the
+recorded points with the report's reconstruction rate, :func:`run_executor`),
 prints the table and writes ``docs/coverage_study.md`` and ``docs/img/coverage_study.png``.
 ``--tradeoff`` adds the full-simulation coverage against time of ``'optimized'`` over
 :data:`TRADEOFF_CONFIGS` and :data:`TRADEOFF_DELAYS` (:func:`tradeoff`,
@@ -13,7 +14,12 @@ prints the table and writes ``docs/coverage_study.md`` and ``docs/img/coverage_s
 
 Plans without a positioner yaw run with the casing fixed (``fixed``) and with the
 turntable presenting every side to the robot (``follow``,
-:func:`~.core.cell.positioner_yaw_facing`), as the simulator node would.
+:func:`~casescan_scanner_sim.core.cell.positioner_yaw_facing`), as the simulator node would.
+
+A study tool over the whole stack (planner, simulator core, the report's coverage), so it
+lives in casescan_bringup, which depends on all of them; the simulator settings of its full
+runs are those of the demo session, read from ``config/scanner_sim.yaml``
+(:func:`demo_sim_parameters`).
 """
 from __future__ import annotations
 
@@ -23,9 +29,11 @@ import os
 import sys
 import time
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
+import yaml
 
 from casescan_scanner_sim.core import coverage_estimate as ce
 from casescan_scanner_sim.core.cell_check import CellModels
@@ -33,6 +41,9 @@ from casescan_scanner_sim.core.motion import program_duration
 from casescan_scanner_sim.core.occlusion import RingOcclusion, ring_occlusion, \
     tracker_in_workpiece
 from casescan_scanner_sim.core.plan_samples import plan_yaw
+
+from casescan_bringup.errors import SessionError
+from casescan_bringup.session import share_dir
 
 
 @dataclass
@@ -98,7 +109,7 @@ def evaluate(name: str, plan: Any, yaw: np.ndarray, layout: Any, grid: ce.Surfac
     :param yaw: positioner yaw per pose, rad.
     :param layout: cell layout.
     :param grid: surface grid.
-    :param models: :class:`~.core.cell_check.CellModels`.
+    :param models: :class:`~casescan_scanner_sim.core.cell_check.CellModels`.
     :param full: run the executor too.
     :param full_spacing: design-sample spacing of the executor's coverage, m.
     :returns: the row.
@@ -128,11 +139,41 @@ def evaluate(name: str, plan: Any, yaw: np.ndarray, layout: Any, grid: ce.Surfac
     return row
 
 
-#: Simulator parameters of the demo session (``casescan_bringup/config/scanner_sim.yaml``)
-#: that :func:`run_executor` mirrors: laser mesh spacing (m), collision margin (m), frames
-#: between collision / tracker tests, points per second, seed.
-DEMO_SIM = dict(mesh_spacing=0.01, collision_margin=0.005, collision_stride=6,
-                tracker_stride=3, point_rate=60000.0, seed=1)
+#: The simulator parameters of the demo session that :func:`run_executor` follows.
+DEMO_SIM_PARAMETERS: Tuple[str, ...] = ('casing.mesh_spacing', 'collision_margin',
+                                        'collision_stride', 'tracker_stride', 'point_rate',
+                                        'seed', 'noise', 'unreachable')
+
+
+def demo_sim_parameters(path: Optional[Path] = None) -> Dict[str, Any]:
+    """Read :data:`DEMO_SIM_PARAMETERS` from the demo session's simulator parameter file.
+
+    :param path: the ``scanner_sim.yaml`` (default: the one in casescan_bringup's config
+        directory, :func:`casescan_bringup.session.share_dir`).
+    :returns: parameter name (dotted, as the node declares it) -> value.
+    :raises SessionError: when the file has no ``casescan_scanner_sim`` section or lacks one
+        of the parameters.
+    """
+    path = Path(path) if path else share_dir() / 'scanner_sim.yaml'
+    document = yaml.safe_load(path.read_text()) or {}
+    sections = [v['ros__parameters'] for k, v in document.items()
+                if str(k).endswith('casescan_scanner_sim') and 'ros__parameters' in v]
+    if not sections:
+        raise SessionError(f'{path}: no casescan_scanner_sim ros__parameters section')
+    flat: Dict[str, Any] = {}
+
+    def walk(prefix: str, value: Any) -> None:
+        if isinstance(value, dict):
+            for key, item in value.items():
+                walk(f'{prefix}{key}.', item)
+        else:
+            flat[prefix[:-1]] = value
+
+    walk('', sections[0])
+    missing = [name for name in DEMO_SIM_PARAMETERS if name not in flat]
+    if missing:
+        raise SessionError(f'{path}: the simulator parameters {missing} are missing')
+    return {name: flat[name] for name in DEMO_SIM_PARAMETERS}
 
 
 class DelayedTrigger:
@@ -165,7 +206,7 @@ def run_executor(plan: Any, layout: Any, models: Any, spacing: float = 0.001,
                  keep_walls: bool = False, trigger_delay: float = 0.0) -> Dict[str, Any]:
     """Run the frame-by-frame executor and measure its points like the session report.
 
-    Same models as the demo session (:data:`DEMO_SIM`: Embree laser with stereo-camera
+    Same models as the demo session (:func:`demo_sim_parameters`: Embree laser with stereo-camera
     visibility on the casing mesh, unreachable poses skipped, noise on), no ROS and no
     bag: the points of the frames (workpiece frame) are classified and measured with
     :func:`casescan_bringup.core.coverage.classify_points` and
@@ -187,16 +228,17 @@ def run_executor(plan: Any, layout: Any, models: Any, spacing: float = 0.001,
     from casescan_planner.core.scanner import paper_scanner
     from casescan_scanner_sim.core import executor as ex
     from casescan_scanner_sim.core.laser import LaserScanner
+    sim = demo_sim_parameters()
     casing = plan.casing
-    mesh = casing.mesh(DEMO_SIM['mesh_spacing'])
+    mesh = casing.mesh(float(sim['casing.mesh_spacing']))
     laser = LaserScanner(mesh, plan.scanner or paper_scanner())
     t0 = time.time()
     options = ex.ExecutorOptions(
-        seed=int(DEMO_SIM['seed']), unreachable='skip',
-        point_rate=float(DEMO_SIM['point_rate']),
-        collision_margin=float(DEMO_SIM['collision_margin']),
-        collision_stride=int(DEMO_SIM['collision_stride']),
-        tracker_stride=int(DEMO_SIM['tracker_stride']))
+        seed=int(sim['seed']), unreachable=str(sim['unreachable']),
+        noise=bool(sim['noise']), point_rate=float(sim['point_rate']),
+        collision_margin=float(sim['collision_margin']),
+        collision_stride=int(sim['collision_stride']),
+        tracker_stride=int(sim['tracker_stride']))
     try:
         trigger: Any = DelayedTrigger(trigger_delay) if trigger_delay > 0.0 else 'plan'
         run = ex.ScanExecutor(plan, layout, laser, models.tracker, models.kin, models.world,
@@ -239,15 +281,16 @@ def tradeoff(configs: Sequence[Tuple[str, Dict[str, Any]]] = TRADEOFF_CONFIGS,
              layout: Any = None, casing: Any = None) -> List[Dict[str, Any]]:
     """Coverage against time of method ``'optimized'`` over option configurations.
 
-    Every configuration is planned (:func:`~.core.optimize.optimize_plan` with the
-    defaults overridden by the configuration), verified, estimated
-    (:func:`~.core.coverage_estimate.estimate_coverage`) and run in the full simulation
-    (:func:`run_executor`) once per trigger lag of ``delays``.
+    Every configuration is planned
+    (:func:`~casescan_scanner_sim.core.optimize.optimize_plan` with the defaults overridden
+    by the configuration), verified, estimated
+    (:func:`~casescan_scanner_sim.core.coverage_estimate.estimate_coverage`) and run in the
+    full simulation (:func:`run_executor`) once per trigger lag of ``delays``.
 
     :param configs: ``(label, OptimizeOptions overrides)``.
     :param delays: trigger lags of the full simulation, s.
     :param spacing: sample spacing of the estimate, m.
-    :param layout: cell (default :func:`~.core.cell.default_cell`).
+    :param layout: cell (default :func:`~casescan_scanner_sim.core.cell.default_cell`).
     :param casing: casing (default the paper's, features on).
     :returns: one dict per configuration: ``label``, ``options`` (the overrides), ``path``
         m, ``postures``, ``simulated`` (program duration) s, ``verified``, ``turns``,
@@ -395,7 +438,7 @@ def compare(full: bool = False, spacing: float = 0.002, layout: Any = None,
 
     :param full: also run the executor for each plan.
     :param spacing: sample spacing of the estimate, m.
-    :param layout: cell (default :func:`~.core.cell.default_cell`).
+    :param layout: cell (default :func:`~casescan_scanner_sim.core.cell.default_cell`).
     :param casing: casing (default the paper's, features on).
     :returns: ``rows``, ``first`` (first estimate), ``optimize`` (report), timings.
     """
@@ -574,7 +617,7 @@ def markdown(result: Dict[str, Any], png_name: str) -> str:
     rep = result['optimize']
     first = result['first']
     lines = ['# Coverage study: paper vs model vs optimized', '',
-             'Generated by `python -m casescan_scanner_sim.compare'
+             'Generated by `python -m casescan_bringup.coverage_study'
              + (' --full' if any(r.full for r in rows) else '')
              + (' --tradeoff' if result.get('tradeoff') else '') + '`; do not edit by hand.',
              '', 'Paper casing with features (4 mm wall, 2 mm pockets, ribs, 4 bosses), outer '
