@@ -34,40 +34,53 @@ from casescan_planner.conversions import (casing_from_msg, casing_msg_is_empty,
                                           options_from_request, plan_markers,
                                           plan_to_msg, plan_to_pose_array, scanner_from_msg,
                                           scanner_msg_is_empty)
-from casescan_planner.core.casing import casing_from_parameters, casing_summary
+from casescan_planner.core.casing import casing_from_parameters, casing_summary, paper_casing
 from casescan_planner.core.export import write_plan
-from casescan_planner.core.plan import (PAPER_GAMMAS_DEG, PlanOptions, ScanPlan, plan_scan)
-from casescan_planner.core.scanner import ScannerModel
+from casescan_planner.core.plan import PlanOptions, ScanPlan, plan_scan
+from casescan_planner.core.scanner import ScannerModel, paper_scanner
 from casescan_planner.errors import PlannerError
 
 _DEG = math.pi / 180.0
+#: Defaults of the casing.*, scanner.* and motion.* parameters: the paper's casing and
+#: scanner and the default plan options (defined in the core).
+_CASING = paper_casing(with_features=False)
+_SCANNER = paper_scanner()
+_OPTIONS = PlanOptions()
 
 # name: (default, description, (from, to) or None)
 _PARAMS: Dict[str, Tuple[Any, str, Optional[Tuple[float, float]]]] = {
-    'casing.bottom_radius': (0.425, 'Outer radius R0 at the bottom rim, m', (0.01, 20.0)),
-    'casing.height': (0.60, 'Axial height H, m', (0.01, 20.0)),
-    'casing.cone_angle': (math.atan(1.0 / 8.0), 'Cone half-angle beta, rad (< 80 deg)',
+    'casing.bottom_radius': (_CASING.bottom_radius, 'Outer radius R0 at the bottom rim, m',
+                             (0.01, 20.0)),
+    'casing.height': (_CASING.height, 'Axial height H, m', (0.01, 20.0)),
+    'casing.cone_angle': (_CASING.cone_angle, 'Cone half-angle beta, rad (< 80 deg)',
                           (0.0, 80.0 * _DEG)),
-    'casing.wall_thickness': (0.004, 'Nominal wall thickness normal to the wall, m',
-                              (0.0001, 0.5)),
+    'casing.wall_thickness': (_CASING.wall_thickness,
+                              'Nominal wall thickness normal to the wall, m', (0.0001, 0.5)),
     'casing.mesh_file': ('', 'Mesh of the real part (STL/OBJ/PLY, workpiece frame); '
                          "'' = parametric cone", None),
     'casing.with_features': (True, 'Parametric cone: add the milled pockets, ribs, bosses',
                              None),
-    'scanner.standoff': (0.30, 'Best working distance AW, m', (0.01, 5.0)),
-    'scanner.standoff_min': (0.20, 'Nearest measurable ray length, m', (0.0, 5.0)),
-    'scanner.standoff_max': (0.40, 'Farthest measurable ray length, m', (0.01, 5.0)),
-    'scanner.field_width': (0.25, 'Transverse field width at the standoff, m', (0.001, 5.0)),
-    'scanner.field_height': (0.275, 'Vertical field height at the standoff (ring pitch), m',
+    'scanner.standoff': (_SCANNER.standoff, 'Best working distance AW, m', (0.01, 5.0)),
+    'scanner.standoff_min': (_SCANNER.standoff_min, 'Nearest measurable ray length, m',
+                             (0.0, 5.0)),
+    'scanner.standoff_max': (_SCANNER.standoff_max, 'Farthest measurable ray length, m',
+                             (0.01, 5.0)),
+    'scanner.field_width': (_SCANNER.field_width, 'Transverse field width at the standoff, m',
+                            (0.001, 5.0)),
+    'scanner.field_height': (_SCANNER.field_height,
+                             'Vertical field height at the standoff (ring pitch), m',
                              (0.001, 5.0)),
-    'scanner.fan_angle': (45.0 * _DEG, 'Transverse fan angle alpha, rad', (0.001, 2.96)),
-    'scanner.sector_angle': (50.0 * _DEG, 'Vertical sector angle theta, rad', (0.001, 2.96)),
-    'motion.speed': (0.04, 'Linear scanning speed v, m/s', (0.0001, 2.0)),
-    'motion.adjust_time': (0.5, 'Duration of one posture adjustment t, s', (0.0, 60.0)),
+    'scanner.fan_angle': (_SCANNER.fan_angle, 'Transverse fan angle alpha, rad',
+                          (0.001, 2.96)),
+    'scanner.sector_angle': (_SCANNER.sector_angle, 'Vertical sector angle theta, rad',
+                             (0.001, 2.96)),
+    'motion.speed': (_OPTIONS.speed, 'Linear scanning speed v, m/s', (0.0001, 2.0)),
+    'motion.adjust_time': (_OPTIONS.adjust_time, 'Duration of one posture adjustment t, s',
+                           (0.0, 60.0)),
     'plan.method': ('paper', "Planning method: 'paper' (gamma per ring), 'model' (Eq. 10) or "
                     "'optimized' (tracker-aware, turntable indexing, default cell)",
                     None),
-    'plan.deflection_angles': ([g * _DEG for g in PAPER_GAMMAS_DEG[4]],
+    'plan.deflection_angles': (list(_OPTIONS.deflection_angles),
                                "Method 'paper': deflection angle per ring, rad", None),
     'plan.deflection_margin': (0.0, "Method 'model': margin below gamma_max, rad",
                                (0.0, 30.0 * _DEG)),

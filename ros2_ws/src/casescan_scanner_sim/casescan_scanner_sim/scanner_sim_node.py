@@ -37,17 +37,22 @@ from casescan_common.node import run_node
 from casescan_planner.conversions import plan_from_msg
 from casescan_planner.core import transforms as tf
 from casescan_planner.core.kinds import SCAN
+from casescan_planner.core.casing import paper_casing
 from casescan_planner.core.plan import ScanPlan as ScanPlanCore
+from casescan_planner.core.scanner import paper_scanner
 from casescan_planner.errors import PlannerError
 from casescan_scanner_sim import conversions as cv
 from casescan_scanner_sim.core import executor as ex
 from casescan_scanner_sim.core import motion as mo
+from casescan_scanner_sim.core.robot_model import JOINT_NAMES
 from casescan_scanner_sim.core.tracker import TrackerModel
 from casescan_scanner_sim.errors import SimError
 
 NODE_NAME = 'casescan_scanner_sim'
-JOINT_NAMES = ['joint_1', 'joint_2', 'joint_3', 'joint_4', 'joint_5', 'joint_6']
-MAX_POINT_RATE = 480000.0
+#: Defaults of the casing.* parameters and the largest point_rate: the paper's casing and
+#: scanner (defined in the planner core).
+_PAPER_CASING = paper_casing(with_features=False)
+_PAPER_SCANNER = paper_scanner()
 
 #: Parameters that need the world (casing mesh, cell, tracker) to be rebuilt.
 _WORLD_PREFIXES = ('casing.', 'cell.', 'scanner.', 'tracker.')
@@ -169,7 +174,8 @@ class ScannerSimNode(Node):
         other('trigger_source', 'io', "scanner trigger: 'io' (io/scanner/trigger) or 'plan' "
               '(the plan trigger flags, standalone runs)')
         fl('frame_rate', 60.0, 1.0, 1000.0, 'simulation frames per second, Hz')
-        fl('point_rate', 60000.0, 1.0, MAX_POINT_RATE, 'scanner measurements per second')
+        fl('point_rate', 60000.0, 1.0, _PAPER_SCANNER.point_rate,
+           'scanner measurements per second')
         it('points_qos_depth', 1000, 1, 10000, 'keep-last depth of the points topic (reliable)')
         other('noise', True, 'add scanner and tracker noise')
         other('positioner.mode', 'follow', "plans without positioner_yaw: 'follow' (the "
@@ -201,11 +207,13 @@ class ScannerSimNode(Node):
         fl('transit_speed', mo.DEFAULT_TRANSIT_SPEED, 0.001, 2.0,
            'speed of rises, approaches and retreats, m/s')
         fl('accel', mo.DEFAULT_ACCEL, 0.01, 10.0, 'acceleration limit of linear moves, m/s^2')
-        fl('casing.bottom_radius', 0.425, 0.01, 20.0, 'outer radius at z = 0, m')
-        fl('casing.height', 0.60, 0.01, 20.0, 'axial height, m')
-        fl('casing.cone_angle', math.atan(1.0 / 8.0), 0.0, math.radians(80.0),
+        fl('casing.bottom_radius', _PAPER_CASING.bottom_radius, 0.01, 20.0,
+           'outer radius at z = 0, m')
+        fl('casing.height', _PAPER_CASING.height, 0.01, 20.0, 'axial height, m')
+        fl('casing.cone_angle', _PAPER_CASING.cone_angle, 0.0, math.radians(80.0),
            'cone half-angle, rad')
-        fl('casing.wall_thickness', 0.004, 0.0001, 1.0, 'nominal wall thickness, m')
+        fl('casing.wall_thickness', _PAPER_CASING.wall_thickness, 0.0001, 1.0,
+           'nominal wall thickness, m')
         other('casing.mesh_file', '', 'mesh of the real part (STL/OBJ/PLY, m); '
               "'' = parametric cone")
         other('casing.with_features', True, 'parametric cone: add the milled features')
@@ -301,7 +309,6 @@ class ScannerSimNode(Node):
         if not self._world_dirty and self._sim is not None:
             return True
         from casescan_planner.core.casing import casing_from_parameters
-        from casescan_planner.core.scanner import paper_scanner
         from casescan_scanner_sim.core.kinematics import OPWKinematics
         from casescan_scanner_sim.core.laser import LaserScanner
         from casescan_scanner_sim.core.world import SimWorld

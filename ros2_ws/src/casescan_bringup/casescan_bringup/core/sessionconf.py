@@ -12,6 +12,7 @@ from typing import Any, Optional
 import yaml
 
 from casescan_planner.core.kinds import SURFACE_CHOICES
+from casescan_planner.core.scanner import paper_scanner
 
 from ..errors import SessionError
 
@@ -71,7 +72,7 @@ def validate(config: dict[str, Any]) -> None:
     if s.get('surfaces') not in SURFACE_CHOICES:
         raise SessionError(f"surfaces must be one of {SURFACE_CHOICES}, got "
                            f"{s.get('surfaces')!r}")
-    _number(s, 'point_rate', 1.0, 480000.0)
+    _number(s, 'point_rate', 1.0, paper_scanner().point_rate)
     _number(s, 'time_scale', 0.0, 1000.0)
     _number(s, 'start_index', 0, 2**32 - 1)
     if 'max_restarts' in s:
