@@ -229,14 +229,16 @@ def test_mesh_casing_errors(tmp_path):
     open_mesh.remove_unreferenced_vertices()
     with pytest.raises(MeshError, match='not watertight'):
         MeshCasing.from_mesh(open_mesh)
-    # A closed box is watertight but not a cone wall.
-    with pytest.raises(MeshError, match='outer and inner conical wall|not centred|bottom'):
+    # A closed box is watertight but not axisymmetric: refused with the residual.
+    with pytest.raises(MeshError, match=r'not axisymmetric.* \d+\.\d+ mm RMS'):
         MeshCasing.from_mesh(trimesh.creation.box((0.5, 0.5, 0.5)))
-    # Off the axis.
+    # Off the axis: the axis is fitted and the mesh moved to the workpiece frame.
     shifted = full.copy()
     shifted.apply_translation([0.2, 0.0, 0.0])
-    with pytest.raises(MeshError, match='not centred'):
-        MeshCasing.from_mesh(shifted)
+    moved = MeshCasing.from_mesh(shifted)
+    assert moved.model.axis.origin == pytest.approx([0.2, 0.0, 0.0], abs=1e-9)
+    assert moved.bottom_radius == pytest.approx(0.425, abs=1e-6)
+    assert any('workpiece frame' in n for n in moved.notes)
     with pytest.raises(MeshError, match='not a triangle mesh'):
         MeshCasing.from_mesh('casing.stl')
 

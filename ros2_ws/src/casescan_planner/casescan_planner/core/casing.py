@@ -14,6 +14,7 @@ radius ``inner_radius(z) + design_thickness(theta, z) / cos(cone_angle)``.
 """
 from __future__ import annotations
 
+import functools
 import math
 import os
 from dataclasses import dataclass, field
@@ -23,12 +24,16 @@ import numpy as np
 import trimesh
 
 from casescan_planner.core.kinds import SURFACES
+from casescan_planner.core.axisym import AxisymmetricFit, FitOptions, UpRule, \
+    fit_axisymmetric
+from casescan_planner.core.identity import CasingIdentity, hash_definition, hash_file, \
+    hash_mesh_arrays
+from casescan_planner.core.profile import Section, WallProfile, cone_profile
+from casescan_planner.core.wallthickness import MeshThickness, wall_points
 from casescan_planner.errors import CasingError, MeshError
 
 FEATURE_KINDS = ('pocket', 'boss')
 
-#: Largest mesh accepted by :meth:`MeshCasing.from_file` (faces).
-MAX_MESH_FACES = 5_000_000
 #: Largest mesh file accepted by :meth:`MeshCasing.from_file`, bytes.
 MAX_MESH_BYTES = 1_000_000_000
 #: Default and allowed range of the ``spacing`` argument of the casings' ``mesh()``, m.
@@ -207,6 +212,31 @@ class ConeCasing:
     def cone(self) -> 'ConeCasing':
         """The parametric cone of this casing (itself)."""
         return self
+
+    @functools.cached_property
+    def profile(self) -> WallProfile:
+        """Wall section of the nominal cone (features are not part of the profile)."""
+        return cone_profile(self.bottom_radius, self.height, self.cone_angle,
+                            self.wall_thickness)
+
+    @property
+    def sections(self) -> Tuple[Section, ...]:
+        """Sections of the wall: ``section 1`` (the cone) and the two end faces."""
+        return self.profile.sections
+
+    @functools.cached_property
+    def identity(self) -> CasingIdentity:
+        """Name and hash of the parameters (features included)."""
+        definition = {'type': 'cone', 'bottom_radius': self.bottom_radius,
+                      'height': self.height, 'cone_angle': self.cone_angle,
+                      'wall_thickness': self.wall_thickness,
+                      'features': [[f.kind, f.theta_center, f.z_center, f.width, f.height,
+                                    f.thickness] for f in self.features]}
+        name = (f'cone R0 {self.bottom_radius:.4f} m, H {self.height:.4f} m, beta '
+                f'{math.degrees(self.cone_angle):.3f} deg, wall '
+                f'{self.wall_thickness * 1000:.2f} mm'
+                + (f', {len(self.features)} features' if self.features else ''))
+        return CasingIdentity(name, hash_definition(definition), 'parameters')
 
     def outer_radius(self, z: np.ndarray) -> np.ndarray:
         """Nominal (feature-free) outer radius at axial height ``z``.
@@ -502,14 +532,18 @@ def paper_casing(with_features: bool = True) -> ConeCasing:
 # ---------------------------------------------------------------------- mesh casing
 @dataclass(frozen=True)
 class ConeFit:
-    """Result of fitting cone walls to a mesh.
+    """How well one cone fits a casing's wall profile (the single-cone compatibility view).
+
+    The cone is the area-weighted least-squares line ``r = a + b z`` of the outer-wall
+    segments and of the inner-wall segments of the profile (flange rims included), with the
+    common slope of the two.
 
     :param bottom_radius: fitted nominal outer radius at z = 0, m.
     :param height: axial extent, m.
-    :param cone_angle: fitted half-angle, rad.
+    :param cone_angle: fitted half-angle, rad (negative: the part narrows upward).
     :param wall_thickness: fitted nominal wall thickness normal to the wall, m.
-    :param outer_rms: RMS radial residual of the outer-wall fit, m.
-    :param inner_rms: RMS radial residual of the inner-wall fit, m.
+    :param outer_rms: RMS radial deviation of the outer-wall profile from the cone, m.
+    :param inner_rms: RMS radial deviation of the inner-wall profile from the cone, m.
     """
 
     bottom_radius: float
@@ -520,64 +554,93 @@ class ConeFit:
     inner_rms: float
 
 
-def _fit_line(z: np.ndarray, r: np.ndarray, w: np.ndarray) -> Tuple[float, float]:
-    """Weighted least-squares line ``r = a + b z``.
+#: A single cone fitting the profile worse than this (RMS, m) is reported in the notes.
+CONE_VIEW_RMS = 5e-4
 
-    :param z: heights, m.
-    :param r: radii, m.
-    :param w: weights (areas).
-    :returns: ``(a, b)``.
+
+def single_cone_view(profile: WallProfile, frame_id: str = 'workpiece'
+                     ) -> Tuple[ConeFit, Optional[ConeCasing], str]:
+    """Fit one cone to a wall profile (see :class:`ConeFit`).
+
+    :param profile: the wall section.
+    :param frame_id: frame of the cone.
+    :returns: ``(fit, cone or None, remark)``; the cone is None (and the remark says why)
+        when no :class:`ConeCasing` represents it (the part narrows upward, no bore).
     """
-    sw = np.sqrt(w)
-    A = np.column_stack([np.ones_like(z), z]) * sw[:, None]
-    sol, *_ = np.linalg.lstsq(A, r * sw, rcond=None)
-    return float(sol[0]), float(sol[1])
-
-
-def _nominal_level(resid: np.ndarray, w: np.ndarray, bin_width: float = 2.5e-4,
-                   min_share: float = 0.15) -> float:
-    """Find the nominal level of a wall with milled features.
-
-    It is the highest residual level that holds at least ``min_share`` of the wall area
-    (ribs and lands lie above pockets; bosses hold too little area to count).
-
-    :param resid: radial residuals to a fitted line, m.
-    :param w: area weights.
-    :param bin_width: histogram bin, m.
-    :param min_share: area share a level must hold.
-    :returns: residual offset of the nominal level, m.
-    """
-    lo, hi = float(resid.min()), float(resid.max())
-    if hi - lo < 2.0 * bin_width:
-        return float(np.average(resid, weights=w))
-    nb = int(math.ceil((hi - lo) / bin_width)) + 1
-    hist, edges = np.histogram(resid, bins=nb, range=(lo, lo + nb * bin_width), weights=w)
-    # Merge neighbouring bins so a level split across two bins still counts.
-    smooth = hist + np.concatenate([[0.0], hist[:-1]]) + np.concatenate([hist[1:], [0.0]])
-    share = smooth / max(float(w.sum()), 1e-300)
-    idx = np.nonzero(share >= min_share)[0]
-    k = int(idx.max()) if idx.size else int(np.argmax(hist))
-    sel = (resid >= edges[max(k - 1, 0)]) & (resid < edges[min(k + 2, nb)])
-    return float(np.average(resid[sel], weights=w[sel]))
+    lines = {}
+    for wall in ('outer', 'inner'):
+        segs = profile.segments_of(wall)
+        if not segs:
+            return (ConeFit(0.0, profile.height, 0.0, 0.0, math.inf, math.inf), None,
+                    f'the profile has no {wall} wall: no single cone')
+        u = (np.arange(64) + 0.5) / 64.0
+        rz = np.vstack([s.point_at(u) for s in segs])
+        w = np.concatenate([np.full(64, s.length / 64.0) for s in segs]) * rz[:, 0]
+        sw = np.sqrt(w)
+        A = np.column_stack([np.ones(len(rz)), rz[:, 1]]) * sw[:, None]
+        (a, b), *_ = np.linalg.lstsq(A, rz[:, 0] * sw, rcond=None)
+        lines[wall] = (float(a), float(b), rz, w)
+    (a_o, b_o, rz_o, w_o), (a_i, b_i, rz_i, w_i) = lines['outer'], lines['inner']
+    b = float(np.average([b_o, b_i], weights=[w_o.sum(), w_i.sum()]))
+    # intercepts for the common slope
+    a_o = float(np.average(rz_o[:, 0] - b * rz_o[:, 1], weights=w_o))
+    a_i = float(np.average(rz_i[:, 0] - b * rz_i[:, 1], weights=w_i))
+    rms_o = float(np.sqrt(np.average((rz_o[:, 0] - a_o - b * rz_o[:, 1]) ** 2, weights=w_o)))
+    rms_i = float(np.sqrt(np.average((rz_i[:, 0] - a_i - b * rz_i[:, 1]) ** 2, weights=w_i)))
+    beta = math.atan(b)
+    if abs(beta) < 1e-9:
+        beta = 0.0
+    thickness = (a_o - a_i) * math.cos(beta)
+    fit = ConeFit(bottom_radius=a_o, height=profile.height, cone_angle=beta,
+                  wall_thickness=thickness, outer_rms=rms_o, inner_rms=rms_i)
+    remark = ''
+    if rms_o > CONE_VIEW_RMS or rms_i > CONE_VIEW_RMS:
+        walls = [f'{s.name} {s.thickness * 1000:.2f} mm' for s in profile.sections
+                 if s.kind in ('cone', 'cylinder')]
+        remark = (f'one cone fits this casing with {rms_o * 1000:.1f} mm (outer) and '
+                  f'{rms_i * 1000:.1f} mm (inner) RMS: it has {len(profile.sections)} '
+                  f'sections (walls: {", ".join(walls)}); the single-cone planner sees the '
+                  f'cone R0 {a_o:.4f} m, beta {math.degrees(beta):.3f} deg, wall '
+                  f'{thickness * 1000:.2f} mm until planning per section (issue 14.2)')
+    if beta < 0.0:
+        return fit, None, (
+            f'the casing narrows upward (single-cone half-angle {math.degrees(beta):.3f} '
+            'deg): the single-cone planner needs the wide end up; load the mesh with '
+            "up='widening' (bottom = narrow end) to plan it")
+    try:
+        cone = ConeCasing(bottom_radius=a_o, height=profile.height, cone_angle=beta,
+                          wall_thickness=thickness, frame_id=frame_id)
+    except CasingError as exc:
+        return fit, None, f'no single cone represents this casing: {exc}'
+    return fit, cone, remark
 
 
 @dataclass(frozen=True)
 class MeshCasing:
-    """A real casing given as a mesh, with the cone fitted to it.
+    """A real casing given as a mesh: the mesh itself and its axisymmetric model.
 
-    Planning uses the fitted cone (:attr:`cone`); the simulator uses :meth:`mesh`.
+    The design surface is :meth:`mesh` (in the workpiece frame: the loader fits the axis and
+    moves the mesh there, see :mod:`casescan_planner.core.axisym`); the nominal wall is the
+    fitted :attr:`profile` with its sections. The single-cone planner uses :attr:`cone`, the
+    cone that best fits the profile (:func:`single_cone_view`).
 
     :param wall_mesh: watertight triangle mesh in the workpiece frame, m (the design
         surface; :meth:`mesh` returns it).
-    :param cone: fitted :class:`ConeCasing` (no features).
-    :param fit: fit residuals.
+    :param fit: how well one cone fits the profile.
+    :param model: the axisymmetric fit: axis, transform, units, profile, residuals.
+    :param identity: name and content hash (of the file's bytes, or of the mesh arrays).
+    :param cone_view: the single cone, None if none represents the part.
+    :param cone_reason: why there is no single cone (or how badly it fits).
     :param path: file it was loaded from ('' if built in memory).
-    :param notes: remarks of the loader (units converted, ...).
+    :param notes: remarks of the loader (units converted, frame moved, single cone poor).
     """
 
     wall_mesh: trimesh.Trimesh
-    cone: ConeCasing
     fit: ConeFit
+    model: AxisymmetricFit
+    identity: CasingIdentity
+    cone_view: Optional[ConeCasing]
+    cone_reason: str = ''
     path: str = ''
     notes: Tuple[str, ...] = field(default_factory=tuple)
 
@@ -596,23 +659,49 @@ class MeshCasing:
         return self.wall_mesh
 
     @property
+    def cone(self) -> ConeCasing:
+        """The single cone fitted to the profile (the planner's model until issue 14.2).
+
+        :raises CasingError: when no cone represents the part (it narrows upward, ...).
+        """
+        if self.cone_view is None:
+            where = f' ({self.path})' if self.path else ''
+            raise CasingError(f'mesh casing{where}: {self.cone_reason}')
+        return self.cone_view
+
+    @property
+    def profile(self) -> WallProfile:
+        """The nominal wall section (workpiece frame)."""
+        return self.model.profile
+
+    @property
+    def sections(self) -> Tuple[Section, ...]:
+        """Sections of the wall (see :class:`~casescan_planner.core.profile.Section`)."""
+        return self.model.profile.sections
+
+    @property
+    def name(self) -> str:
+        """The casing's name (the file's stem)."""
+        return self.identity.name
+
+    @property
     def bottom_radius(self) -> float:
-        """Fitted nominal outer radius at z = 0, m."""
+        """Fitted nominal outer radius at z = 0, m (single cone)."""
         return self.cone.bottom_radius
 
     @property
     def height(self) -> float:
         """Axial height, m."""
-        return self.cone.height
+        return self.model.profile.height
 
     @property
     def cone_angle(self) -> float:
-        """Fitted cone half-angle, rad."""
+        """Fitted cone half-angle, rad (single cone)."""
         return self.cone.cone_angle
 
     @property
     def wall_thickness(self) -> float:
-        """Fitted nominal wall thickness, m."""
+        """Fitted nominal wall thickness, m (single cone)."""
         return self.cone.wall_thickness
 
     @property
@@ -623,7 +712,7 @@ class MeshCasing:
     @property
     def frame_id(self) -> str:
         """Frame of the mesh."""
-        return self.cone.frame_id
+        return self.cone_view.frame_id if self.cone_view is not None else 'workpiece'
 
     def outer_radius(self, z: np.ndarray) -> np.ndarray:
         """Fitted nominal outer radius at ``z``, m (see :meth:`ConeCasing.outer_radius`)."""
@@ -641,64 +730,86 @@ class MeshCasing:
         """Fitted wall normal (see :meth:`ConeCasing.surface_normal`)."""
         return self.cone.surface_normal(surface, theta)
 
+    @functools.cached_property
+    def thickness_tool(self) -> MeshThickness:
+        """Ray scene of the mesh for wall-thickness measurements (built once)."""
+        return MeshThickness(self.wall_mesh)
+
+    def design_thickness(self, theta: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """Design wall thickness measured on the mesh, normal to the outer wall.
+
+        At each ``(theta, z)`` a ray goes through the material along the inward normal of
+        the profile's outer-wall segment at height ``z`` (flange rims included), from the
+        nominal outer surface; see :mod:`casescan_planner.core.wallthickness`.
+
+        :param theta: azimuths, rad (broadcast with ``z``).
+        :param z: heights, m (clipped to the part).
+        :returns: thickness, m, broadcast shape; where a ray meets no material, the
+            profile's nominal thickness there.
+        """
+        th, zz = np.broadcast_arrays(np.asarray(theta, dtype=float),
+                                     np.asarray(z, dtype=float))
+        shape = th.shape
+        th, zz = th.ravel(), np.clip(zz.ravel(), self.profile.z_min, self.profile.z_max)
+        out = np.full(th.size, np.nan)
+        nominal = np.full(th.size, np.nan)
+        for seg in self.profile.segments_of('outer'):
+            z0, z1 = seg.z_range
+            sel = (zz >= z0) & (zz <= z1) & np.isnan(nominal)
+            if not sel.any():
+                continue
+            u = (zz[sel] - seg.start[1]) / (seg.end[1] - seg.start[1])
+            pts, into = wall_points(self.profile, seg.index, u, th[sel])
+            thick, _ = self.thickness_tool.through(pts, into)
+            out[sel] = thick
+            nominal[sel] = self.profile.thickness_at(seg.index, np.clip(u, 1e-6, 1 - 1e-6))
+        out = np.where(np.isfinite(out), out, nominal)
+        return out.reshape(shape)
+
     @classmethod
     def from_mesh(cls, mesh: trimesh.Trimesh, *, path: str = '', units: str = 'auto',
-                  frame_id: str = 'workpiece') -> 'MeshCasing':
-        """Validate a mesh and fit the cone to it.
+                  up: UpRule = 'auto', frame_id: str = 'workpiece',
+                  identity: Optional[CasingIdentity] = None,
+                  options: FitOptions = FitOptions()) -> 'MeshCasing':
+        """Fit the axisymmetric model to a mesh (see :func:`axisym.fit_axisymmetric`).
 
-        :param mesh: triangle mesh in the workpiece frame.
+        :param mesh: triangle mesh in any placement (file frame).
         :param path: source file for messages.
-        :param units: ``'m'``, ``'mm'`` or ``'auto'`` (an extent above 20 is taken as
-            millimetres, converted to m and reported in :attr:`notes`).
+        :param units: ``'m'``, ``'mm'`` or ``'auto'`` (decided from the extent and reported
+            in :attr:`notes` when converted).
+        :param up: which end is the bottom: ``'auto'``, ``'widening'``, ``'narrowing'`` or
+            a file-frame vector (see :func:`axisym.fit_axis`).
         :param frame_id: frame id of the casing.
-        :returns: the mesh casing.
-        :raises MeshError: on an empty, non-watertight, huge or non-conical mesh.
+        :param identity: name and hash (default: hash of the mesh arrays, name from the
+            path).
+        :param options: fit options.
+        :returns: the mesh casing (its mesh moved to the workpiece frame).
+        :raises MeshError: on an empty, non-watertight, huge, non-axisymmetric mesh, unknown
+            units, no axis or a degenerate profile, with the fix in the message.
         """
         where = f' ({path})' if path else ''
-        if not isinstance(mesh, trimesh.Trimesh):
-            raise MeshError(f'not a triangle mesh{where}: got {type(mesh).__name__}')
-        if len(mesh.faces) == 0 or len(mesh.vertices) < 4:
-            raise MeshError(f'mesh is empty{where}: {len(mesh.vertices)} vertices, '
-                            f'{len(mesh.faces)} faces')
-        if len(mesh.faces) > MAX_MESH_FACES:
-            raise MeshError(f'mesh too large{where}: {len(mesh.faces)} faces > '
-                            f'{MAX_MESH_FACES}; decimate it first')
-        if not np.all(np.isfinite(mesh.vertices)):
-            raise MeshError(f'mesh has NaN or infinite vertices{where}')
-        if units not in ('auto', 'm', 'mm'):
-            raise MeshError(f"units must be 'auto', 'm' or 'mm', got {units!r}")
-        notes: List[str] = []
-        extent = float(np.max(mesh.extents))
-        if units == 'mm' or (units == 'auto' and extent > 20.0):
-            mesh = mesh.copy()
-            mesh.apply_scale(0.001)
-            notes.append(f'mesh extent {extent:.1f} looks like millimetres: scaled by 0.001 '
-                         f'to {extent * 0.001:.4f} m')
-        extent = float(np.max(mesh.extents))
-        if extent < 0.01:
-            raise MeshError(f'mesh is too small{where}: largest extent {extent} m (< 0.01 m); '
-                            'units must be metres or millimetres')
-        if not mesh.is_watertight:
-            raise MeshError(f'mesh is not watertight (not a closed manifold solid){where}: '
-                            'the wall must be a closed surface with outer, inner and rim '
-                            'faces')
-        if not mesh.is_winding_consistent:
-            raise MeshError(f'mesh faces are not consistently oriented{where}')
-        fit = _fit_cone(mesh, where)
-        cone = ConeCasing(bottom_radius=fit.bottom_radius, height=fit.height,
-                          cone_angle=fit.cone_angle, wall_thickness=fit.wall_thickness,
-                          frame_id=frame_id)
-        return cls(wall_mesh=mesh, cone=cone, fit=fit, path=path, notes=tuple(notes))
+        model = fit_axisymmetric(mesh, units=units, up=up, options=options, where=where)
+        fit, cone, remark = single_cone_view(model.profile, frame_id)
+        if identity is None:
+            name = os.path.splitext(os.path.basename(path))[0] if path else 'mesh casing'
+            identity = CasingIdentity(name, hash_mesh_arrays(mesh.vertices, mesh.faces),
+                                      'mesh')
+        notes = model.notes + ((remark,) if remark and cone is not None else ())
+        return cls(wall_mesh=model.mesh, fit=fit, model=model, identity=identity, cone_view=cone,
+                   cone_reason=remark, path=path, notes=tuple(notes))
 
     @classmethod
-    def from_file(cls, path: str, *, units: str = 'auto',
-                  frame_id: str = 'workpiece') -> 'MeshCasing':
-        """Load a casing mesh (STL, OBJ, PLY, ... via trimesh) and fit the cone to it.
+    def from_file(cls, path: str, *, units: str = 'auto', up: UpRule = 'auto',
+                  frame_id: str = 'workpiece',
+                  options: FitOptions = FitOptions()) -> 'MeshCasing':
+        """Load a casing mesh (STL, OBJ, PLY, ... via trimesh) and fit its model.
 
-        :param path: mesh file, in the workpiece frame (origin bottom centre, z = axis).
+        :param path: mesh file, any placement; units m or mm (see :meth:`from_mesh`).
         :param units: see :meth:`from_mesh`.
+        :param up: see :meth:`from_mesh`.
         :param frame_id: frame id of the casing.
-        :returns: the mesh casing.
+        :param options: fit options.
+        :returns: the mesh casing; its identity hashes the file's bytes.
         :raises MeshError: if the file is missing, unreadable, too big, not a mesh or
             fails the checks of :meth:`from_mesh`.
         """
@@ -720,68 +831,10 @@ class MeshCasing:
                             f'{exc}') from exc
         if isinstance(loaded, trimesh.Scene) or not isinstance(loaded, trimesh.Trimesh):
             raise MeshError(f'file is not a triangle mesh: {path}')
-        return cls.from_mesh(loaded, path=path, units=units, frame_id=frame_id)
-
-
-def _fit_cone(mesh: trimesh.Trimesh, where: str = '') -> ConeFit:
-    """Fit the nominal outer and inner cones of a wall mesh about the z axis.
-
-    Faces whose normal points outward (radial component > 0.5) belong to the outer wall,
-    inward (< -0.5) to the inner wall. Each wall: area-weighted least-squares line
-    ``r = a + b z`` for the slope; the outer intercept is moved to the nominal level of
-    :func:`_nominal_level` (ribs, not pockets), the inner to its mean.
-
-    :param mesh: watertight wall mesh, m, workpiece frame.
-    :param where: source for messages.
-    :returns: the fit.
-    :raises MeshError: if the mesh is not a conical wall about z starting at z = 0.
-    """
-    v = mesh.vertices
-    zmin, zmax = float(v[:, 2].min()), float(v[:, 2].max())
-    height = zmax - zmin
-    if abs(zmin) > 0.005:
-        raise MeshError(f'mesh bottom is at z = {zmin:.4f} m{where}: the mesh must be in the '
-                        'workpiece frame (origin at the bottom centre, z up the axis)')
-    if height <= 0.01:
-        raise MeshError(f'mesh is flat along z (height {height} m){where}')
-    c = mesh.triangles_center
-    n = mesh.face_normals
-    area = mesh.area_faces
-    r = np.hypot(c[:, 0], c[:, 1])
-    rmax = float(r.max())
-    centre_xy = np.average(c[:, :2], axis=0, weights=area)
-    if np.linalg.norm(centre_xy) > 0.02 * rmax:
-        raise MeshError(f'mesh is not centred on the z axis{where}: area centroid at '
-                        f'({centre_xy[0]:.4f}, {centre_xy[1]:.4f}) m')
-    with np.errstate(invalid='ignore', divide='ignore'):
-        radial = (n[:, 0] * c[:, 0] + n[:, 1] * c[:, 1]) / np.maximum(r, 1e-12)
-    outer = radial > 0.5
-    inner = radial < -0.5
-    if outer.sum() < 3 or inner.sum() < 3:
-        raise MeshError(f'mesh has no outer and inner conical wall about z{where} (a casing '
-                        'wall is a hollow cone: outward and inward facing faces)')
-    a_o, b_o = _fit_line(c[outer, 2], r[outer], area[outer])
-    a_i, b_i = _fit_line(c[inner, 2], r[inner], area[inner])
-    res_o = r[outer] - (a_o + b_o * c[outer, 2])
-    res_i = r[inner] - (a_i + b_i * c[inner, 2])
-    a_o += _nominal_level(res_o, area[outer])
-    a_i += float(np.average(res_i, weights=area[inner]))
-    b = float(np.average([b_o, b_i], weights=[area[outer].sum(), area[inner].sum()]))
-    beta = math.atan(max(b, 0.0))
-    rms_o = float(np.sqrt(np.average((r[outer] - a_o - b_o * c[outer, 2]) ** 2,
-                                     weights=area[outer])))
-    rms_i = float(np.sqrt(np.average(res_i ** 2, weights=area[inner])))
-    if b < -1e-3:
-        raise MeshError(f'mesh narrows upward (cone slope {b:.4f}){where}: casescan expects '
-                        'the wide end up; flip the part so z runs toward the larger radius')
-    if rms_i > 0.02 * a_i or rms_o > 0.05 * a_o:
-        raise MeshError(f'mesh walls are not cones about the z axis{where}: RMS residuals '
-                        f'{rms_o * 1000:.1f} mm (outer), {rms_i * 1000:.1f} mm (inner)')
-    thickness = (a_o - a_i) * math.cos(beta)
-    if thickness <= 0.0:
-        raise MeshError(f'fitted wall thickness is not positive ({thickness} m){where}')
-    return ConeFit(bottom_radius=a_o, height=height, cone_angle=beta,
-                   wall_thickness=thickness, outer_rms=rms_o, inner_rms=rms_i)
+        ident = CasingIdentity(os.path.splitext(os.path.basename(path))[0], hash_file(path),
+                               'mesh file')
+        return cls.from_mesh(loaded, path=path, units=units, up=up, frame_id=frame_id,
+                             identity=ident, options=options)
 
 
 def casing_from_parameters(bottom_radius: float, height: float, cone_angle: float,
@@ -833,9 +886,17 @@ def casing_summary(casing: 'ConeCasing | MeshCasing') -> str:
     """One-line description of a casing for logs.
 
     :param casing: the casing.
-    :returns: text with R0, H, beta (deg), wall (mm) and the number of features.
+    :returns: text with R0, H, beta (deg), wall (mm) and the number of features (the single
+        cone of a mesh casing), plus its sections and identity.
     """
     src: Optional[str] = getattr(casing, 'path', None)
-    return (f'R0 {casing.bottom_radius:.4f} m, H {casing.height:.4f} m, beta '
-            f'{math.degrees(casing.cone_angle):.3f} deg, wall {casing.wall_thickness * 1000:.2f}'
-            f' mm, {len(casing.features)} features' + (f', mesh {src}' if src else ''))
+    if isinstance(casing, MeshCasing) and casing.cone_view is None:
+        text = f'H {casing.height:.4f} m, no single cone ({casing.cone_reason})'
+    else:
+        text = (f'R0 {casing.bottom_radius:.4f} m, H {casing.height:.4f} m, beta '
+                f'{math.degrees(casing.cone_angle):.3f} deg, wall '
+                f'{casing.wall_thickness * 1000:.2f} mm, {len(casing.features)} features')
+    if isinstance(casing, MeshCasing):
+        text += (f', {len(casing.sections)} sections ('
+                 f'{", ".join(s.name for s in casing.sections)}), {casing.identity}')
+    return text + (f', mesh {src}' if src else '')
