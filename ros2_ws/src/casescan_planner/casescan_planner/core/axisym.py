@@ -10,9 +10,10 @@ Steps of :func:`fit_axisymmetric` (each documented at its function):
    and the user must say them.
 3. **Axis** (:func:`fit_axis`): on a surface of revolution every surface normal line meets the
    axis. With the axis through point ``c`` with direction ``a`` (Pluecker moment
-   ``m = a x c``) that is the linear condition ``a . (p x n) - m . n = 0`` per vertex
-   (position ``p``, area-weighted vertex normal ``n``, which lies in the vertex's meridian
-   plane on a tessellated surface of revolution); the area-weighted least-squares solution
+   ``m = a x c``) that is the linear condition ``a . (p x n) - m . n = 0`` per face
+   (centroid ``p``, normal ``n``; on a tessellated surface of revolution the centroids lie
+   off their normal's meridian plane by a fraction of a facet, alternately to either side,
+   which averages out); the area-weighted least-squares solution
    with ``|a| = 1`` is the smallest eigenvector of a 3x3 Schur complement, re-weighted
    (Huber) so that non-axisymmetric features (pocket side walls, bosses) do not pull it. No
    file placement is assumed. When several axes fit the normals about equally (a sphere, a
@@ -72,8 +73,9 @@ HORIZONTAL_AXIS_DEG = 10.0
 #: A fitted axis this close to the file's z axis keeps the file frame (rad, m).
 SNAP_ANGLE = 2e-6
 SNAP_OFFSET = 2e-6
-#: Vertices used for the axis fit (a random subset of larger meshes, fixed seed).
-AXIS_FIT_POINTS = 200_000
+#: Faces used for the axis fit (a random subset of larger meshes, fixed seed: a subset
+#: breaks the pairing of a facet's two triangles, so the fit is then about 1e-5 rad off).
+AXIS_FIT_POINTS = 2_000_000
 #: Share of the circumference with material that makes nominal wall.
 MIN_SHARE = 0.10
 #: Largest RMS spread of the outer radius around the circumference, share of the mean radius.
@@ -110,8 +112,10 @@ class AxisFit:
     :param origin: ``(3,)`` bottom centre in the file frame, file units.
     :param matrix: ``(4, 4)`` homogeneous map from file coordinates (file units) to the
         workpiece frame (m): ``p_wp = (matrix @ [p, 1])[:3]`` (rotation times scale).
-    :param rms_miss: RMS distance between the inlier normal lines and the axis, m.
-    :param inlier_share: area share of the vertices whose normal lines meet the axis (inliers
+    :param rms_miss: RMS distance between the inlier face-normal lines (through the face
+        centroids) and the axis, m: about a sixth of a facet width times the radius on a
+        tessellated surface of revolution (centroids lie off the meridian of their normal).
+    :param inlier_share: area share of the faces whose normal lines meet the axis (inliers
         of the robust fit).
     :param bottom_rule: how the bottom end was chosen.
     :param kept_file_frame: the file was already in the workpiece frame.
@@ -135,7 +139,7 @@ class AxisFit:
         d, o = self.direction, self.origin
         return (f'axis (file frame) direction ({d[0]:.6f}, {d[1]:.6f}, {d[2]:.6f}), bottom '
                 f'centre ({o[0]:.5f}, {o[1]:.5f}, {o[2]:.5f}) {units}, tilt '
-                f'{math.degrees(self.tilt):.4f} deg from file z, normal lines miss it by '
+                f'{math.degrees(self.tilt):.4f} deg from file z, face normal lines miss it by '
                 f'{self.rms_miss * 1e6:.1f} um RMS ({self.inlier_share * 100:.1f} % of the '
                 f'area); bottom: {self.bottom_rule}')
 
@@ -222,6 +226,80 @@ class AxisymmetricFit:
         return lines
 
 
+class MeshArrays:
+    """Arrays of a triangle mesh computed once (trimesh re-hashes its caches on every access).
+
+    :param vertices: ``(N, 3)`` positions, m.
+    :param faces: ``(M, 3)`` vertex indices.
+    :param face_normals: ``(M, 3)`` unit normals (computed if None).
+    :param face_areas: ``(M,)`` areas (computed if None).
+    """
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray,
+                 face_normals: Optional[np.ndarray] = None,
+                 face_areas: Optional[np.ndarray] = None) -> None:
+        self.vertices = np.ascontiguousarray(vertices, dtype=float)
+        self.faces = np.ascontiguousarray(faces, dtype=np.int64)
+        if face_normals is None or face_areas is None:
+            tri = self.vertices[self.faces]
+            cr = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+            dbl = np.linalg.norm(cr, axis=1)
+            face_areas = 0.5 * dbl
+            with np.errstate(invalid='ignore', divide='ignore'):
+                face_normals = cr / dbl[:, None]
+            face_normals[dbl == 0] = 0.0
+        self.face_normals = face_normals
+        self.face_areas = face_areas
+        self.area = float(face_areas.sum())
+
+    @classmethod
+    def of(cls, mesh: 'trimesh.Trimesh | MeshArrays') -> 'MeshArrays':
+        """Return ``mesh`` itself or its arrays."""
+        if isinstance(mesh, MeshArrays):
+            return mesh
+        return cls(mesh.vertices, mesh.faces)
+
+    @property
+    def extent(self) -> float:
+        """Largest side of the bounding box."""
+        return float(np.max(np.ptp(self.vertices, axis=0)))
+
+    def volume(self) -> float:
+        """Signed enclosed volume (positive for outward normals)."""
+        tri = self.vertices[self.faces]
+        return float(np.einsum('ij,ij->i', tri[:, 0],
+                               np.cross(tri[:, 1], tri[:, 2])).sum()) / 6.0
+
+    def sample(self, count: int, seed: int = 0) -> Tuple[np.ndarray, np.ndarray]:
+        """Area-uniform random surface points (fixed seed).
+
+        :param count: number of points.
+        :param seed: random seed.
+        :returns: ``(points (count, 3), face index (count,))``.
+        """
+        rng = np.random.default_rng(seed)
+        cum = np.cumsum(self.face_areas)
+        f = np.minimum(np.searchsorted(cum, rng.random(count) * cum[-1]), len(cum) - 1)
+        r1, r2 = np.sqrt(rng.random(count)), rng.random(count)
+        tri = self.vertices[self.faces[f]]
+        pts = ((1.0 - r1)[:, None] * tri[:, 0] + (r1 * (1.0 - r2))[:, None] * tri[:, 1]
+               + (r1 * r2)[:, None] * tri[:, 2])
+        return pts, f
+
+    def transformed(self, matrix: np.ndarray) -> 'MeshArrays':
+        """Arrays after a similarity ``p -> matrix @ [p, 1]`` (rotation times uniform scale)."""
+        A = matrix[:3, :3]
+        s = float(np.cbrt(np.linalg.det(A)))
+        R = A / s
+        return MeshArrays(self.vertices @ A.T + matrix[:3, 3], self.faces,
+                          self.face_normals @ R.T, self.face_areas * s * s)
+
+    def trimesh(self) -> trimesh.Trimesh:
+        """A trimesh of these arrays (no processing)."""
+        return trimesh.Trimesh(vertices=self.vertices, faces=self.faces,
+                               face_normals=self.face_normals, process=False)
+
+
 # ------------------------------------------------------------------------ checks, units
 def check_mesh(mesh: trimesh.Trimesh, where: str = '') -> None:
     """Refuse meshes that cannot be a casing solid.
@@ -286,32 +364,32 @@ def detect_units(extent: float, units: str = 'auto', where: str = '') -> UnitsCh
 
 
 # --------------------------------------------------------------------------------- axis
-def _line_complex(p: np.ndarray, n: np.ndarray, w: np.ndarray
+def _line_complex(pxn: np.ndarray, n: np.ndarray, w: np.ndarray
                   ) -> Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Weighted least-squares axis of the normal lines (see the module docstring, step 3).
 
-    :param p: ``(N, 3)`` points (normalised coordinates).
+    :param pxn: ``(N, 3)`` cross products of the points (normalised coordinates) and their
+        normals.
     :param n: ``(N, 3)`` unit normals.
     :param w: ``(N,)`` weights.
     :returns: ``(eigenvalues (3,), eigenvectors (3, 3) columns, m-map (3, 3), weight sum)``:
         candidate axis ``a = vecs[:, k]`` has moment ``m = mmap @ a``.
     """
-    q = np.hstack([np.cross(p, n), -n])                            # (N, 6)
-    M = (q * w[:, None]).T @ q
-    A, B, C = M[:3, :3], M[:3, 3:], M[3:, 3:]
+    wp = pxn * w[:, None]
+    A, B, C = wp.T @ pxn, -(wp.T @ n), (n * w[:, None]).T @ n
     Cinv = np.linalg.pinv(C)
     S = A - B @ Cinv @ B.T
     vals, vecs = np.linalg.eigh(0.5 * (S + S.T))
     return vals, vecs, -Cinv @ B.T, np.asarray(float(w.sum()))
 
 
-def _miss(p: np.ndarray, n: np.ndarray, a: np.ndarray, m: np.ndarray) -> np.ndarray:
+def _miss(pxn: np.ndarray, n: np.ndarray, a: np.ndarray, m: np.ndarray) -> np.ndarray:
     """Linear residual ``a . (p x n) - m . n`` (= (p - c) . (n x a)) per point."""
-    return np.cross(p, n) @ a - n @ m
+    return pxn @ a - n @ m
 
 
-def fit_axis(mesh: trimesh.Trimesh, *, up: UpRule = 'auto', scale: float = 1.0,
-             where: str = '') -> AxisFit:
+def fit_axis(mesh: 'trimesh.Trimesh | MeshArrays', *, up: UpRule = 'auto',
+             scale: float = 1.0, where: str = '') -> AxisFit:
     """Fit the axis of revolution of a mesh and choose the workpiece frame.
 
     :param mesh: the mesh in the file frame, already scaled to metres.
@@ -324,39 +402,42 @@ def fit_axis(mesh: trimesh.Trimesh, *, up: UpRule = 'auto', scale: float = 1.0,
     :raises MeshError: when no axis is found (normals meet several axes equally well, or
         none: too few usable faces).
     """
-    c = np.asarray(mesh.vertices, dtype=float)
-    n = np.asarray(mesh.vertex_normals, dtype=float)
-    w = np.bincount(mesh.faces.ravel(), weights=np.repeat(mesh.area_faces / 3.0, 3),
-                    minlength=len(c))
-    if len(w) > AXIS_FIT_POINTS:
-        pick = np.random.default_rng(0).choice(len(w), AXIS_FIT_POINTS, replace=False)
-        c, n, w = c[pick], n[pick], w[pick]
-    good = np.isfinite(n).all(axis=1) & (np.linalg.norm(n, axis=1) > 0.5) & (w > 0)
+    mesh = MeshArrays.of(mesh)
+    idx = np.arange(len(mesh.faces))
+    if len(idx) > AXIS_FIT_POINTS:
+        idx = np.sort(np.random.default_rng(0).choice(len(idx), AXIS_FIT_POINTS, replace=False))
+    c = mesh.vertices[mesh.faces[idx]].mean(axis=1)
+    n = mesh.face_normals[idx]
+    w = mesh.face_areas[idx]
+    good = np.isfinite(n).all(axis=1) & (w > 0)
     c, n, w = c[good], n[good], w[good]
     if len(w) < 6:
-        raise MeshError(f'no axis found{where}: fewer than 6 vertices with a normal')
+        raise MeshError(f'no axis found{where}: fewer than 6 faces with an area')
     c0 = np.average(c, axis=0, weights=w)
     s0 = float(np.sqrt(np.average(np.sum((c - c0) ** 2, axis=1), weights=w)))
-    p = (c - c0) / s0
-    vals, vecs, mmap, wsum = _line_complex(p, n, w)
+    pxn = np.cross((c - c0) / s0, n)
+    vals, vecs, mmap, wsum = _line_complex(pxn, n, w)
     candidates = [k for k in range(3) if vals[k] <= 4.0 * vals[0] + 1e-9 * max(vals[2], 1e-30)]
     fits = []
     for k in candidates:
         a = vecs[:, k]
         m = mmap @ a
         sigma = 1e-9
-        for _ in range(12):
-            e = _miss(p, n, a, m)
-            sigma = max(1.4826 * float(_weighted_median(np.abs(e), w)), 1e-9)
-            ww = w * np.minimum(1.0, 2.0 * sigma / np.maximum(np.abs(e), 1e-300))
-            _, vec2, mm2, _ = _line_complex(p, n, ww)
+        for it in range(16):
+            e = _miss(pxn, n, a, m)
+            sigma = max(1.4826 * float(np.median(np.abs(e))), 1e-9)
+            if it < 4:      # Huber first, then reject beyond 4 sigma (features do not pull)
+                ww = w * np.minimum(1.0, 2.0 * sigma / np.maximum(np.abs(e), 1e-300))
+            else:
+                ww = w * (np.abs(e) <= 4.0 * sigma)
+            _, vec2, mm2, _ = _line_complex(pxn, n, ww)
             a_new = vec2[:, 0] * (1.0 if vec2[:, 0] @ a >= 0 else -1.0)
             m = mm2 @ a_new
             done = float(np.linalg.norm(a_new - a)) < 1e-12
             a = a_new
             if done:
                 break
-        e = _miss(p, n, a, m)
+        e = _miss(pxn, n, a, m)
         fits.append((a, m, np.abs(e) <= 3.0 * sigma, e))
     if len(fits) == 1:
         best = fits[0]
@@ -364,7 +445,7 @@ def fit_axis(mesh: trimesh.Trimesh, *, up: UpRule = 'auto', scale: float = 1.0,
         spreads = [radius_spread(mesh, f[0], c0 + s0 * np.cross(f[1], f[0]))[0]
                    for f in fits]
         order = np.argsort(spreads)
-        size = float(np.max(mesh.extents))
+        size = mesh.extent
         if spreads[order[1]] <= 5e-3 * size:
             raise MeshError(
                 f'no axis found{where}: the surface normals meet several axes equally well and '
@@ -383,7 +464,7 @@ def fit_axis(mesh: trimesh.Trimesh, *, up: UpRule = 'auto', scale: float = 1.0,
     return _frame(mesh, a, point, scale, rms_miss, share, rule)
 
 
-def radius_spread(mesh: trimesh.Trimesh, a: np.ndarray, point: np.ndarray,
+def radius_spread(mesh: 'trimesh.Trimesh | MeshArrays', a: np.ndarray, point: np.ndarray,
                   samples: int = 20_000) -> Tuple[float, float]:
     """RMS spread of the outer radius about an axis, over azimuth, per height.
 
@@ -397,7 +478,7 @@ def radius_spread(mesh: trimesh.Trimesh, a: np.ndarray, point: np.ndarray,
     :param samples: surface samples.
     :returns: ``(RMS spread, mean outer radius)``, m.
     """
-    pts, _ = trimesh.sample.sample_surface(mesh, samples, seed=0)
+    pts, _ = MeshArrays.of(mesh).sample(samples, seed=0)
     d = pts - point
     t = d @ a
     perp = d - np.outer(t, a)
@@ -417,14 +498,7 @@ def radius_spread(mesh: trimesh.Trimesh, a: np.ndarray, point: np.ndarray,
     return float(np.sqrt(np.mean((c - c.mean(axis=1, keepdims=True)) ** 2))), float(c.mean())
 
 
-def _weighted_median(x: np.ndarray, w: np.ndarray) -> float:
-    """Weighted median of ``x``."""
-    order = np.argsort(x)
-    cw = np.cumsum(w[order])
-    return float(x[order][np.searchsorted(cw, 0.5 * cw[-1])])
-
-
-def _end_radii(mesh: trimesh.Trimesh, a: np.ndarray, point: np.ndarray
+def _end_radii(mesh: MeshArrays, a: np.ndarray, point: np.ndarray
                ) -> Tuple[float, float]:
     """Largest radius about the axis near the low and the high end (5 % of the length)."""
     d = mesh.vertices - point
@@ -435,7 +509,7 @@ def _end_radii(mesh: trimesh.Trimesh, a: np.ndarray, point: np.ndarray
     return float(rad[t <= lo + band].max()), float(rad[t >= hi - band].max())
 
 
-def _orient(mesh: trimesh.Trimesh, a: np.ndarray, point: np.ndarray, up: UpRule,
+def _orient(mesh: MeshArrays, a: np.ndarray, point: np.ndarray, up: UpRule,
             where: str) -> Tuple[np.ndarray, str]:
     """Choose the sign of the axis (the bottom end), see the module docstring.
 
@@ -469,7 +543,7 @@ def _orient(mesh: trimesh.Trimesh, a: np.ndarray, point: np.ndarray, up: UpRule,
     return (a if v @ a > 0 else -a), f'the end opposite the given up vector {v.tolist()}'
 
 
-def _frame(mesh: trimesh.Trimesh, a: np.ndarray, point: np.ndarray, scale: float,
+def _frame(mesh: MeshArrays, a: np.ndarray, point: np.ndarray, scale: float,
            rms_miss: float, share: float, rule: str) -> AxisFit:
     """Workpiece frame of a fitted axis (see the module docstring, step 4)."""
     v = mesh.vertices
@@ -532,7 +606,9 @@ def _cut_segments(V: np.ndarray, F: np.ndarray, thetas: np.ndarray
             sel = np.arange(a, b)
             sel = sel[lo_s[sel] + span_s[sel] >= t]
             idx.append(order[sel])
-        cand = np.unique(np.concatenate(idx))
+        cand = np.concatenate(idx)
+        if smax >= 0.5 * np.pi:       # a face may be met at both t and t + pi
+            cand = np.unique(cand)
         if cand.size == 0:
             continue
         fv = F[cand]                                            # (C, 3)
@@ -689,29 +765,29 @@ def _fit_edge(pts: np.ndarray, a: np.ndarray, b: np.ndarray, band: float, reach:
     t = ((pts - a) @ u) / length
     off = np.abs((pts - a) @ np.array([-u[1], u[0]]))
     s = pts[(t >= -reach / length) & (t <= 1.0 + reach / length) & (off <= band)]
-    n = len(s)
-    if n < 2:
+    if len(s) < 2:
         return None
+    rng = np.random.default_rng(0)
+    sub = s if len(s) <= 2000 else s[rng.choice(len(s), 2000, replace=False)]
+    n = len(sub)
     if n <= 60:
         i, j = np.triu_indices(n, 1)
     else:
-        rng = np.random.default_rng(0)
         i, j = rng.integers(0, n, 800), rng.integers(0, n, 800)
         keep = i != j
         i, j = i[keep], j[keep]
-    d = s[j] - s[i]
+    d = sub[j] - sub[i]
     dl = np.hypot(d[:, 0], d[:, 1])
     ok = (dl > 0) & (np.abs(d @ u) >= math.cos(math.radians(30.0)) * np.maximum(dl, 1e-300))
     if not ok.any():
         return None
     i, j, d, dl = i[ok], j[ok], d[ok], dl[ok]
     nrm = np.column_stack([-d[:, 1], d[:, 0]]) / dl[:, None]
-    res = np.abs(np.einsum('pnk,pk->pn', s[None, :, :] - s[i][:, None, :], nrm))
+    res = np.abs(sub @ nrm.T - np.einsum('pk,pk->p', sub[i], nrm)[None, :]).T
     tol = band / 30.0
     score = (res <= tol).sum(axis=1) - np.minimum(res, tol).sum(axis=1) / tol * 1e-3
     best = int(np.argmax(score))
-    inl = s[res[best] <= tol]
-    c, dd = inl.mean(axis=0), d[best] / dl[best]
+    c, dd = sub[i[best]], d[best] / dl[best]
     lim = tol
     for _ in range(3):
         sel = np.abs((s - c) @ np.array([-dd[1], dd[0]])) <= lim
@@ -740,7 +816,7 @@ def _intersect(c1: np.ndarray, d1: np.ndarray, c2: np.ndarray, d2: np.ndarray
     return c1 + t * d1
 
 
-def extract_profile(mesh: trimesh.Trimesh, options: FitOptions = FitOptions(),
+def extract_profile(mesh: 'trimesh.Trimesh | MeshArrays', options: FitOptions = FitOptions(),
                     where: str = '') -> Tuple[WallProfile, float, int, List[str]]:
     """Extract the nominal wall section of a mesh in the workpiece frame.
 
@@ -751,14 +827,13 @@ def extract_profile(mesh: trimesh.Trimesh, options: FitOptions = FitOptions(),
     :raises MeshError: if no wall section is found, the section falls apart into several
         pieces, or the profile is degenerate.
     """
-    V = np.asarray(mesh.vertices, dtype=float)
-    F = np.asarray(mesh.faces)
+    mesh = MeshArrays.of(mesh)
+    V, F = mesh.vertices, mesh.faces
     r_v = np.hypot(V[:, 0], V[:, 1])
     r_max = float(r_v.max())
     z_lo, z_hi = float(V[:, 2].min()), float(V[:, 2].max())
     notes: List[str] = []
-    area = float(mesh.area)
-    t_est = 2.0 * abs(float(mesh.volume)) / max(area, 1e-300)
+    t_est = 2.0 * abs(mesh.volume()) / max(mesh.area, 1e-300)
     h = options.grid if options.grid is not None else min(max(t_est / 8.0, 5e-5), 2e-3)
     r_lo = max(0.0, float(r_v.min()) - 4 * h)
     while ((r_max - r_lo) / h + 8) * ((z_hi - z_lo) / h + 8) > MAX_GRID_CELLS:
@@ -792,7 +867,8 @@ def extract_profile(mesh: trimesh.Trimesh, options: FitOptions = FitOptions(),
                         f'pieces in (r, z) (areas {sizes} mm^2); casescan models one closed '
                         'wall around one axis')
     coarse = _simplify_loop(np.asarray(loops[main]), 1.5 * h)
-    pts = np.unique(np.round(np.column_stack([r_v, V[:, 2]]), 12), axis=0)
+    key = np.unique(np.round(r_v, 12) + 1j * np.round(V[:, 2], 12))
+    pts = np.column_stack([key.real, key.imag])
     lines: List[Tuple[np.ndarray, np.ndarray, Optional[np.ndarray]]] = []
     for k in range(len(coarse)):
         a, b = coarse[k], coarse[(k + 1) % len(coarse)]
@@ -906,7 +982,7 @@ def _loop_area(loop: np.ndarray) -> float:
 
 
 # ---------------------------------------------------------------------------- residuals
-def profile_residuals(mesh: trimesh.Trimesh, profile: WallProfile
+def profile_residuals(mesh: 'trimesh.Trimesh | MeshArrays', profile: WallProfile
                       ) -> Tuple[Tuple[Residual, ...], Dict[str, Residual], Residual]:
     """Deviation of the mesh surface from the profile (see the module docstring, step 6).
 
@@ -914,8 +990,9 @@ def profile_residuals(mesh: trimesh.Trimesh, profile: WallProfile
     :param profile: its profile.
     :returns: ``(per segment, per section name, all walls)``.
     """
+    mesh = MeshArrays.of(mesh)
     count = int(min(MAX_SAMPLES, max(20_000, mesh.area / 0.002 ** 2)))
-    pts, fidx = trimesh.sample.sample_surface(mesh, count, seed=0)
+    pts, fidx = mesh.sample(count, seed=0)
     nrm = mesh.face_normals[fidx]
     r = np.hypot(pts[:, 0], pts[:, 1])
     safe = np.maximum(r, 1e-12)
@@ -971,10 +1048,12 @@ def fit_axisymmetric(mesh: trimesh.Trimesh, *, units: str = 'auto', up: UpRule =
         found, not axisymmetric (with the residual), degenerate profile.
     """
     check_mesh(mesh, where)
-    choice = detect_units(float(np.max(mesh.extents)), units, where)
-    work = mesh.copy()
+    arrays = MeshArrays.of(mesh)
+    choice = detect_units(arrays.extent, units, where)
+    work = arrays
     if choice.scale != 1.0:
-        work.apply_scale(choice.scale)
+        work = MeshArrays(arrays.vertices * choice.scale, arrays.faces, arrays.face_normals,
+                          arrays.face_areas * choice.scale ** 2)
     axis = fit_axis(work, up=up, scale=choice.scale, where=where)
     spread, r_mean = radius_spread(work, axis.direction, axis.origin * choice.scale)
     if not spread <= options.max_asymmetry * r_mean:
@@ -988,14 +1067,14 @@ def fit_axisymmetric(mesh: trimesh.Trimesh, *, units: str = 'auto', up: UpRule =
     if choice.units == 'mm':
         notes.append(f'mesh units: {choice.reason}')
     if axis.kept_file_frame:
-        wp = mesh.copy() if choice.scale == 1.0 else work
+        wp_arrays = work
     else:
-        wp = mesh.copy()
-        wp.apply_transform(axis.matrix)
+        wp_arrays = arrays.transformed(axis.matrix)
         notes.append('mesh moved to the workpiece frame: ' + axis.describe(choice.units))
-    profile, h, cuts, extra = extract_profile(wp, options, where)
+    profile, h, cuts, extra = extract_profile(wp_arrays, options, where)
     notes += extra
-    seg_res, sec_res, total = profile_residuals(wp, profile)
+    seg_res, sec_res, total = profile_residuals(wp_arrays, profile)
+    wp = wp_arrays.trimesh() if wp_arrays is not arrays else mesh.copy()
     return AxisymmetricFit(mesh=wp, profile=profile, axis=axis, units=choice,
                            segment_residuals=seg_res, section_residuals=sec_res,
                            asymmetry=total, grid=h, cuts=cuts, notes=tuple(notes))
