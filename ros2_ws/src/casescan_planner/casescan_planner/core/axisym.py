@@ -265,7 +265,7 @@ class MeshArrays:
         return float(np.max(np.ptp(self.vertices, axis=0)))
 
     def volume(self) -> float:
-        """Signed enclosed volume (positive for outward normals)."""
+        """Return the signed enclosed volume, m^3: positive for outward normals."""
         tri = self.vertices[self.faces]
         return float(np.einsum('ij,ij->i', tri[:, 0],
                                np.cross(tri[:, 1], tri[:, 2])).sum()) / 6.0
@@ -295,7 +295,7 @@ class MeshArrays:
                           self.face_normals @ R.T, self.face_areas * s * s)
 
     def trimesh(self) -> trimesh.Trimesh:
-        """A trimesh of these arrays (no processing)."""
+        """Return a trimesh of these arrays (no processing)."""
         return trimesh.Trimesh(vertices=self.vertices, faces=self.faces,
                                face_normals=self.face_normals, process=False)
 

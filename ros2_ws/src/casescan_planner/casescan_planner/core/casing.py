@@ -681,7 +681,7 @@ class MeshCasing:
 
     @property
     def name(self) -> str:
-        """The casing's name (the file's stem)."""
+        """Casing name: the file's stem."""
         return self.identity.name
 
     @property

@@ -3,7 +3,7 @@
 An axisymmetric casing is its wall section in the meridian half-plane ``(r, z)`` of the
 workpiece frame (origin at the bottom centre, z up the axis, ``r >= 0`` the distance from the
 axis): one closed polygon, stored counter-clockwise with ``r`` as abscissa and ``z`` as
-ordinate, so the material lies to the left of every edge. Each edge is a :class:`Segment`:
+ordinate, so the material lies to the left of every edge. Each edge is a :class:`ProfileSegment`:
 
 * ``'cone'``: a conical wall, half-angle ``beta != 0`` (signed: ``beta > 0`` widens upward);
 * ``'cylinder'``: ``beta == 0``;
@@ -30,10 +30,13 @@ from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 import numpy as np
 import trimesh
 
+from casescan_planner.core.kinds import SURFACES
 from casescan_planner.errors import CasingError
 
-SEGMENT_KINDS = ('cone', 'cylinder', 'face')
-WALLS = ('outer', 'inner', 'face')
+#: Kinds of profile segments (not the motion kinds of plans, :mod:`kinds`).
+PROFILE_KINDS = ('cone', 'cylinder', 'face')
+#: What a segment bounds: a wall of :data:`~casescan_planner.core.kinds.SURFACES` or a face.
+WALLS = SURFACES + ('face',)
 SECTION_KINDS = ('cone', 'cylinder', 'flange', 'face')
 
 #: Edges within this angle of the radial (axial) direction become faces (cylinders), rad.
@@ -50,7 +53,7 @@ Point = Tuple[float, float]
 
 
 @dataclass(frozen=True)
-class Segment:
+class ProfileSegment:
     """One straight edge of the wall section, in the loop order of its profile.
 
     :param index: position in :attr:`WallProfile.segments`.
@@ -329,7 +332,7 @@ class WallProfile:
     """
 
     vertices: np.ndarray
-    segments: Tuple[Segment, ...]
+    segments: Tuple[ProfileSegment, ...]
     sections: Tuple[Section, ...]
 
     # ----------------------------------------------------------------- building
@@ -392,8 +395,8 @@ class WallProfile:
                         f'degenerate {what}: edges {i} and {j} of the wall section cross '
                         f'(near r {v[i, 0]:.4f} m, z {v[i, 1]:.4f} m): outer and inner '
                         'profile must not intersect')
-        segs = tuple(Segment(i, (float(v[i, 0]), float(v[i, 1])),
-                             (float(v[(i + 1) % n, 0]), float(v[(i + 1) % n, 1])))
+        segs = tuple(ProfileSegment(i, (float(v[i, 0]), float(v[i, 1])),
+                                    (float(v[(i + 1) % n, 0]), float(v[(i + 1) % n, 1])))
                      for i in range(n))
         draft = cls(vertices=v, segments=segs, sections=())
         sections = _group_sections(draft)
@@ -442,7 +445,7 @@ class WallProfile:
         # centroid r times area for a polygon: sum (r + r1) cross / 6
         return float(2.0 * math.pi * np.sum((r + r1) * cross) / 6.0)
 
-    def segments_of(self, wall: str) -> Tuple[Segment, ...]:
+    def segments_of(self, wall: str) -> Tuple[ProfileSegment, ...]:
         """Segments bounding one wall.
 
         :param wall: ``'outer'``, ``'inner'`` or ``'face'``.
@@ -667,7 +670,7 @@ def _group_sections(profile: WallProfile) -> Tuple[Section, ...]:
     owner: Dict[int, int] = {}
     groups: List[Dict[str, object]] = []
 
-    def is_end_face(s: Segment) -> bool:
+    def is_end_face(s: ProfileSegment) -> bool:
         return s.kind == 'face' and (s.start[1] == z_lo or s.start[1] == z_hi)
 
     for run in _runs(profile):

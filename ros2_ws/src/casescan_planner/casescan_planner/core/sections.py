@@ -462,7 +462,7 @@ class ProfileCasing:
 
     @property
     def name(self) -> str:
-        """The casing's name."""
+        """Casing name, from the section list."""
         return self.identity.name
 
     @property
