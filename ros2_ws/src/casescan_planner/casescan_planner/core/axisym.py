@@ -76,6 +76,8 @@ SNAP_OFFSET = 2e-6
 #: Faces used for the axis fit (a random subset of larger meshes, fixed seed: a subset
 #: breaks the pairing of a facet's two triangles, so the fit is then about 1e-5 rad off).
 AXIS_FIT_POINTS = 2_000_000
+#: Faces of the robust iterations before the final ones on every face.
+AXIS_SUBSET = 100_000
 #: Share of the circumference with material that makes nominal wall.
 MIN_SHARE = 0.10
 #: Largest RMS spread of the outer radius around the circumference, share of the mean radius.
@@ -173,14 +175,14 @@ class FitOptions:
     :param max_asymmetry: refusal threshold: RMS spread of the outer radius around the
         circumference / mean radius (:func:`radius_spread`).
     :param cut_spacing: arc between meridian cuts at the largest radius, m.
-    :param grid: extraction grid cell, m (``None``: an eighth of the estimated wall, clamped
+    :param grid: extraction grid cell, m (``None``: a sixth of the estimated wall, clamped
         to [0.05, 2] mm and to :data:`MAX_GRID_CELLS`).
     :param angle_tol: edges within this of radial (axial) become faces (cylinders), rad.
     """
 
     min_share: float = MIN_SHARE
     max_asymmetry: float = MAX_ASYMMETRY
-    cut_spacing: float = 0.008
+    cut_spacing: float = 0.012
     grid: Optional[float] = None
     angle_tol: float = ANGLE_TOL
 
@@ -388,6 +390,23 @@ def _miss(pxn: np.ndarray, n: np.ndarray, a: np.ndarray, m: np.ndarray) -> np.nd
     return pxn @ a - n @ m
 
 
+def _irls_step(pxn: np.ndarray, n: np.ndarray, w: np.ndarray, a: np.ndarray, m: np.ndarray,
+               hard: bool) -> Tuple[np.ndarray, np.ndarray, float]:
+    """One re-weighted solve of the axis: Huber weights, or rejection beyond 4 sigma.
+
+    :returns: ``(axis, moment, change of the axis)``.
+    """
+    e = _miss(pxn, n, a, m)
+    sigma = max(1.4826 * float(np.median(np.abs(e))), 1e-9)
+    if hard:
+        ww = w * (np.abs(e) <= 4.0 * sigma)
+    else:
+        ww = w * np.minimum(1.0, 2.0 * sigma / np.maximum(np.abs(e), 1e-300))
+    _, vec, mmap, _ = _line_complex(pxn, n, ww)
+    a_new = vec[:, 0] * (1.0 if vec[:, 0] @ a >= 0 else -1.0)
+    return a_new, mmap @ a_new, float(np.linalg.norm(a_new - a))
+
+
 def fit_axis(mesh: 'trimesh.Trimesh | MeshArrays', *, up: UpRule = 'auto',
              scale: float = 1.0, where: str = '') -> AxisFit:
     """Fit the axis of revolution of a mesh and choose the workpiece frame.
@@ -416,28 +435,27 @@ def fit_axis(mesh: 'trimesh.Trimesh | MeshArrays', *, up: UpRule = 'auto',
     c0 = np.average(c, axis=0, weights=w)
     s0 = float(np.sqrt(np.average(np.sum((c - c0) ** 2, axis=1), weights=w)))
     pxn = np.cross((c - c0) / s0, n)
-    vals, vecs, mmap, wsum = _line_complex(pxn, n, w)
+    # robust iterations on a subset, then the last two on every face (a subset breaks the
+    # pairing of a facet's two triangles, whose centroid offsets cancel)
+    sub = np.arange(len(w))
+    if len(sub) > AXIS_SUBSET:
+        sub = np.sort(np.random.default_rng(1).choice(len(w), AXIS_SUBSET, replace=False))
+    ps, ns, ws = pxn[sub], n[sub], w[sub]
+    vals, vecs, mmap, _ = _line_complex(ps, ns, ws)
     candidates = [k for k in range(3) if vals[k] <= 4.0 * vals[0] + 1e-9 * max(vals[2], 1e-30)]
     fits = []
     for k in candidates:
         a = vecs[:, k]
         m = mmap @ a
-        sigma = 1e-9
-        for it in range(16):
-            e = _miss(pxn, n, a, m)
-            sigma = max(1.4826 * float(np.median(np.abs(e))), 1e-9)
-            if it < 4:      # Huber first, then reject beyond 4 sigma (features do not pull)
-                ww = w * np.minimum(1.0, 2.0 * sigma / np.maximum(np.abs(e), 1e-300))
-            else:
-                ww = w * (np.abs(e) <= 4.0 * sigma)
-            _, vec2, mm2, _ = _line_complex(pxn, n, ww)
-            a_new = vec2[:, 0] * (1.0 if vec2[:, 0] @ a >= 0 else -1.0)
-            m = mm2 @ a_new
-            done = float(np.linalg.norm(a_new - a)) < 1e-12
-            a = a_new
-            if done:
+        for it in range(10):
+            a, m, change = _irls_step(ps, ns, ws, a, m, hard=it >= 3)
+            if it >= 3 and change < 1e-10:
                 break
+        if len(sub) < len(w):
+            for _ in range(2):
+                a, m, _ = _irls_step(pxn, n, w, a, m, hard=True)
         e = _miss(pxn, n, a, m)
+        sigma = max(1.4826 * float(np.median(np.abs(e))), 1e-9)
         fits.append((a, m, np.abs(e) <= 3.0 * sigma, e))
     if len(fits) == 1:
         best = fits[0]
@@ -834,7 +852,7 @@ def extract_profile(mesh: 'trimesh.Trimesh | MeshArrays', options: FitOptions = 
     z_lo, z_hi = float(V[:, 2].min()), float(V[:, 2].max())
     notes: List[str] = []
     t_est = 2.0 * abs(mesh.volume()) / max(mesh.area, 1e-300)
-    h = options.grid if options.grid is not None else min(max(t_est / 8.0, 5e-5), 2e-3)
+    h = options.grid if options.grid is not None else min(max(t_est / 6.0, 5e-5), 2e-3)
     r_lo = max(0.0, float(r_v.min()) - 4 * h)
     while ((r_max - r_lo) / h + 8) * ((z_hi - z_lo) / h + 8) > MAX_GRID_CELLS:
         h *= 1.25
@@ -1043,7 +1061,8 @@ def fit_axisymmetric(mesh: trimesh.Trimesh, *, units: str = 'auto', up: UpRule =
     :param up: bottom rule (see :func:`fit_axis`).
     :param options: fit options.
     :param where: source for messages (`` (file)``).
-    :returns: the fit; the mesh in it is a transformed copy.
+    :returns: the fit; its mesh is ``mesh`` itself when that is already in the workpiece
+        frame and in metres, else a moved (scaled) copy.
     :raises MeshError: with the problem and the fix: not watertight, unknown units, no axis
         found, not axisymmetric (with the residual), degenerate profile.
     """
@@ -1074,7 +1093,7 @@ def fit_axisymmetric(mesh: trimesh.Trimesh, *, units: str = 'auto', up: UpRule =
     profile, h, cuts, extra = extract_profile(wp_arrays, options, where)
     notes += extra
     seg_res, sec_res, total = profile_residuals(wp_arrays, profile)
-    wp = wp_arrays.trimesh() if wp_arrays is not arrays else mesh.copy()
+    wp = wp_arrays.trimesh() if wp_arrays is not arrays else mesh
     return AxisymmetricFit(mesh=wp, profile=profile, axis=axis, units=choice,
                            segment_residuals=seg_res, section_residuals=sec_res,
                            asymmetry=total, grid=h, cuts=cuts, notes=tuple(notes))
