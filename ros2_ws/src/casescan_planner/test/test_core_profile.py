@@ -180,6 +180,18 @@ def test_flange_across_a_bend_and_too_sharp_a_bend_are_refused():
         ProfileCasing.from_definition(sharp)
 
 
+def test_single_cone_view_of_a_section_list():
+    cone20 = ProfileCasing.from_definition(DEFINITIONS['cone_20deg'])
+    assert cone20.cone.bottom_radius == pytest.approx(0.18, abs=1e-12)
+    assert cone20.cone.cone_angle == pytest.approx(math.radians(20.0), abs=1e-12)
+    assert cone20.cone.wall_thickness == pytest.approx(0.004, abs=1e-12)
+    assert cone20.fit.outer_rms < 1e-12
+    flanged = ProfileCasing.from_definition(DEFINITIONS['flanged_two_section'])
+    assert flanged.fit.outer_rms > 0.005                 # one cone is a poor model of it
+    with pytest.raises(CasingError, match="'cone narrowing upward': the casing narrows"):
+        ProfileCasing.from_definition(DEFINITIONS['narrowing']).cone
+
+
 def test_definition_is_canonical_si():
     d = validate_definition(DEFINITIONS['flanged_two_section'])
     assert d['sections'][1] == {'name': 'cylinder', 'kind': 'cylinder', 'z': [0.30, 0.55],

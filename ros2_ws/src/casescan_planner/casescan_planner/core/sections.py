@@ -32,6 +32,7 @@ proud of the wall. Every error names the field (``sections[1].height``) and what
 """
 from __future__ import annotations
 
+import functools
 import math
 import os
 from dataclasses import dataclass, field
@@ -41,7 +42,7 @@ import numpy as np
 import trimesh
 import yaml
 
-from casescan_planner.core.casing import mesh_spacing
+from casescan_planner.core.casing import ConeCasing, ConeFit, mesh_spacing, single_cone_view
 from casescan_planner.core.identity import CasingIdentity, hash_definition
 from casescan_planner.core.profile import Section, WallProfile
 from casescan_planner.errors import CasingError
@@ -474,6 +475,27 @@ class ProfileCasing:
     def height(self) -> float:
         """Axial height, m."""
         return self.profile.height
+
+    @functools.cached_property
+    def _cone_view(self) -> Tuple[ConeFit, Optional[ConeCasing], str]:
+        """The single cone fitted to the profile (see :func:`single_cone_view`)."""
+        return single_cone_view(self.profile, self.frame_id)
+
+    @property
+    def fit(self) -> ConeFit:
+        """How well one cone fits the profile."""
+        return self._cone_view[0]
+
+    @property
+    def cone(self) -> ConeCasing:
+        """The single cone of the profile (what the single-cone planner plans).
+
+        :raises CasingError: when no cone represents the part (it narrows upward, ...).
+        """
+        _, cone, reason = self._cone_view
+        if cone is None:
+            raise CasingError(f'casing {self.name!r}: {reason}')
+        return cone
 
     def mesh(self, spacing: Optional[float] = None) -> trimesh.Trimesh:
         """Mesh of the solid of revolution (see :meth:`WallProfile.mesh`).
