@@ -56,8 +56,8 @@ _PARAMS: Dict[str, Tuple[Any, str, Optional[Tuple[float, float]]]] = {
                           (0.0, 80.0 * _DEG)),
     'casing.wall_thickness': (_CASING.wall_thickness,
                               'Nominal wall thickness normal to the wall, m', (0.0001, 0.5)),
-    'casing.mesh_file': ('', 'Mesh of the real part (STL/OBJ/PLY, workpiece frame); '
-                         "'' = parametric cone", None),
+    'casing.mesh_file': ('', 'Mesh of the real part (STL/OBJ/PLY, m or mm, any placement: '
+                         "its axis is fitted); '' = parametric cone", None),
     'casing.with_features': (True, 'Parametric cone: add the milled pockets, ribs, bosses',
                              None),
     'scanner.standoff': (_SCANNER.standoff, 'Best working distance AW, m', (0.01, 5.0)),

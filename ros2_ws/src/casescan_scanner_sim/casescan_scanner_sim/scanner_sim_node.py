@@ -214,8 +214,8 @@ class ScannerSimNode(Node):
            'cone half-angle, rad')
         fl('casing.wall_thickness', _PAPER_CASING.wall_thickness, 0.0001, 1.0,
            'nominal wall thickness, m')
-        other('casing.mesh_file', '', 'mesh of the real part (STL/OBJ/PLY, m); '
-              "'' = parametric cone")
+        other('casing.mesh_file', '', 'mesh of the real part (STL/OBJ/PLY, m or mm, any '
+              "placement: its axis is fitted); '' = parametric cone")
         other('casing.with_features', True, 'parametric cone: add the milled features')
         fl('casing.mesh_spacing', 0.01, 0.001, 0.1, 'grid spacing of the parametric mesh, m')
         other('cell.robot_base_xyz', [float(v) for v in rob[:3, 3]],
