@@ -57,6 +57,7 @@ import numpy as np
 
 from casescan_planner.core import transforms as tf
 from casescan_planner.core.kinds import APPROACH, RETREAT, SCAN
+from casescan_planner.core.plan import ScanPlan
 from casescan_scanner_sim.core import motion as mo
 from casescan_scanner_sim.core.joint_speeds import JointSpeedViolation, speed_violations
 from casescan_scanner_sim.core.pose_path import PosePath
@@ -316,8 +317,10 @@ class _Chunk:
 class ScanExecutor:
     """Runs a scan plan in the simulated cell, frame by frame.
 
-    :param plan: core scan plan (``casescan_planner.core.plan.ScanPlan`` or an object with
-        the same fields).
+    :param plan: the plan, a :class:`casescan_planner.core.plan.ScanPlan` (from the planner
+        core or decoded by ``casescan_planner.conversions.plan_from_msg``); the executor reads
+        its ``positions``, ``quaternions``, ``kinds``, ``trigger``, ``ring_index``,
+        ``positioner_yaw``, ``speed`` and ``adjust_time``.
     :param layout: cell layout (``casescan_scanner_sim.core.cell.CellLayout``).
     :param laser: laser scanner model with ``scan_frames(T_ws (K, 4, 4), n_points, rng,
         noise=...)`` over the casing mesh in the workpiece frame.
@@ -335,7 +338,7 @@ class ScanExecutor:
     :raises ExecutionError: on a bad plan, options, start index or trigger source.
     """
 
-    def __init__(self, plan: Any, layout: Any, laser: Any, tracker: Any, kinematics: Any,
+    def __init__(self, plan: ScanPlan, layout: Any, laser: Any, tracker: Any, kinematics: Any,
                  world: Any, *, options: Optional[ExecutorOptions] = None,
                  trigger_source: Union[str, TriggerSource] = 'plan', start_index: int = 0,
                  speed_limits: Optional[Sequence[float]] = None,
