@@ -361,76 +361,24 @@ class ConeCasing:
 
     # ------------------------------------------------------------------ mesh
     def mesh(self, spacing: Optional[float] = None) -> trimesh.Trimesh:
-        """Build a closed watertight triangle mesh of the wall solid (outer, inner, rims).
+        """Build a closed watertight triangle mesh of the wall solid true to the design.
 
-        The outer wall is a height field on a ``(theta, z)`` grid of about ``spacing``
-        (arc and axial), with extra grid lines just inside and outside every pocket edge so
-        pockets have near-vertical walls; the inner wall is the smooth cone on the same
-        azimuth grid (two rows suffice: the cone is ruled). Orientation: normals point out
-        of the material.
+        Feature outlines are edges of the mesh (pocket edges exactly, boss circles as
+        polygons within ``spacing**2 / (8 r_top)``), every step of the design thickness has
+        a radial side wall, and outer and inner walls are flat strips between the same
+        generatrices (chord error at most ``spacing**2 / (8 r)``, identical on both walls);
+        see :mod:`casescan_planner.core.cone_mesh`. Orientation: normals point out of the
+        material.
 
-        :param spacing: grid spacing of the outer wall, m, in :data:`MESH_SPACING_RANGE`
-            (None: :data:`DEFAULT_MESH_SPACING`); finer grids follow the features closer.
+        :param spacing: largest column gap along the circumference and row gap along z, m,
+            in :data:`MESH_SPACING_RANGE` (None: :data:`DEFAULT_MESH_SPACING`).
         :returns: watertight ``trimesh.Trimesh`` in the workpiece frame, m.
-        :raises CasingError: on a spacing out of range.
+        :raises CasingError: on a spacing out of range or a feature layout that is not a
+            closed manifold solid.
         """
         spacing = mesh_spacing(spacing)
-        r_max = float(self.outer_radius(self.height))
-        n_theta = max(24, int(math.ceil(2.0 * math.pi * r_max / spacing)))
-        theta = np.linspace(-math.pi, math.pi, n_theta, endpoint=False)
-        n_z = max(2, int(math.ceil(self.height / spacing)) + 1)
-        zs = np.linspace(0.0, self.height, n_z)
-        if self.features:
-            th_e, z_e = self.feature_edges()
-            eps_z = min(2e-4, 0.1 * spacing)
-            extra_z = np.concatenate([z_e - eps_z, z_e + eps_z])
-            zs = np.unique(np.concatenate([zs, extra_z[(extra_z > 0) & (extra_z < self.height)]]))
-            eps_t = min(2e-4, 0.1 * spacing) / r_max
-            extra_t = _wrap(np.concatenate([th_e - eps_t, th_e + eps_t]))
-            theta = np.unique(np.concatenate([theta, extra_t]))
-            # Drop near-duplicates so no degenerate triangles remain.
-            keep = np.concatenate([[True], np.diff(theta) > 1e-7])
-            theta = theta[keep]
-            keep = np.concatenate([[True], np.diff(zs) > 1e-7])
-            zs = zs[keep]
-        nt, nz = theta.size, zs.size
-        TH, ZZ = np.meshgrid(theta, zs, indexing='ij')          # (nt, nz)
-        r_o = self.outer_surface_radius(TH, ZZ)
-        outer = np.stack([r_o * np.cos(TH), r_o * np.sin(TH), ZZ], axis=-1).reshape(-1, 3)
-        r_in = self.inner_radius(np.array([0.0, self.height]))
-        inner = np.stack([
-            np.concatenate([r_in[0] * np.cos(theta), r_in[1] * np.cos(theta)]),
-            np.concatenate([r_in[0] * np.sin(theta), r_in[1] * np.sin(theta)]),
-            np.concatenate([np.zeros(nt), np.full(nt, self.height)]),
-        ], axis=1)
-        vertices = np.vstack([outer, inner])
-        base_in = outer.shape[0]
-
-        def o_idx(i: np.ndarray, j: np.ndarray) -> np.ndarray:
-            return (i % nt) * nz + j
-
-        def i_idx(i: np.ndarray, top: int) -> np.ndarray:
-            return base_in + top * nt + (i % nt)
-
-        i, j = np.meshgrid(np.arange(nt), np.arange(nz - 1), indexing='ij')
-        i, j = i.ravel(), j.ravel()
-        a, b = o_idx(i, j), o_idx(i + 1, j)
-        c, d = o_idx(i + 1, j + 1), o_idx(i, j + 1)
-        # Outer wall, normals outward: (a, b, c), (a, c, d) with theta increasing CCW.
-        faces = [np.column_stack([a, b, c]), np.column_stack([a, c, d])]
-        k = np.arange(nt)
-        ib, ib1 = i_idx(k, 0), i_idx(k + 1, 0)
-        it, it1 = i_idx(k, 1), i_idx(k + 1, 1)
-        # Inner wall, normals toward the axis.
-        faces += [np.column_stack([ib, it1, ib1]), np.column_stack([ib, it, it1])]
-        # Bottom rim (normal -z) joins the outer row j = 0 with the inner bottom ring.
-        ob, ob1 = o_idx(k, 0), o_idx(k + 1, 0)
-        faces += [np.column_stack([ob, ib1, ob1]), np.column_stack([ob, ib, ib1])]
-        # Top rim (normal +z).
-        ot, ot1 = o_idx(k, nz - 1), o_idx(k + 1, nz - 1)
-        faces += [np.column_stack([ot, ot1, it1]), np.column_stack([ot, it1, it])]
-        mesh = trimesh.Trimesh(vertices=vertices, faces=np.vstack(faces), process=False)
-        return mesh
+        from casescan_planner.core.cone_mesh import cone_mesh
+        return cone_mesh(self, spacing)
 
     # --------------------------------------------------------------- samples
     def sample_surface(self, surface: str = 'outer', spacing: float = 0.001) -> SurfaceSamples:
