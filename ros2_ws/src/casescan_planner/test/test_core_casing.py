@@ -69,23 +69,31 @@ def test_pocket_side_edges_are_the_mesh_grid_lines(paper, paper_mesh):
             inside = paper.design_thickness(edge - sign * 1e-5, z)
             outside = paper.design_thickness(edge + sign * 1e-5, z)
             assert np.allclose(inside, feat.thickness) and np.allclose(outside, 0.004)
-    # the mesh nodes flanking each edge (0.2 mm either side) take the pocket / rib radius
-    # over the pocket's whole height: the step is vertical, no sloped faces
+    # the mesh has vertices on the edge azimuth itself at both the pocket and the rib
+    # radius (the design's levels just either side) at every height of the pocket: the
+    # step is a radial wall, no sloped faces
     v = np.asarray(paper_mesh.vertices)
     th_v = np.arctan2(v[:, 1], v[:, 0])
     r_v = np.hypot(v[:, 0], v[:, 1])
-    eps = 2e-4 / float(paper.outer_radius(paper.height))
-    r_in = paper.inner_radius(v[:, 2])
     cb = math.cos(paper.cone_angle)
-    for feat in paper.features[:12]:
+    for feat in paper.features:
+        if feat.kind != 'pocket':
+            continue
         half = 0.5 * feat.width / float(paper.outer_radius(feat.z_center))
-        rows = np.abs(v[:, 2] - feat.z_center) < 0.5 * feat.height - 1e-3
         for sign in (-1.0, 1.0):
-            for off, t in ((-eps, feat.thickness), (eps, 0.004)):
-                col = np.abs(th_v - (feat.theta_center + sign * (half + off))) < 1e-9
-                sel = rows & col & (r_v > r_in + 1e-3)
-                assert sel.sum() > 10
-                assert np.allclose(r_v[sel], r_in[sel] + t / cb, atol=1e-6)
+            edge = feat.theta_center + sign * half
+            col = np.abs(np.mod(th_v - edge + math.pi, 2 * math.pi) - math.pi) < 1e-9
+            zs = np.unique(v[col, 2])
+            zs = zs[np.abs(zs - feat.z_center) < 0.5 * feat.height]
+            t_in = paper.design_thickness(edge - sign * 1e-6, zs)
+            t_out = paper.design_thickness(edge + sign * 1e-6, zs)
+            step = t_in != t_out
+            assert step.sum() >= 2
+            for z, a, b in zip(zs[step], t_in[step], t_out[step]):
+                r_here = r_v[col & (v[:, 2] == z)]
+                r_in = float(paper.inner_radius(z))
+                for t in (a, b):
+                    assert np.min(np.abs(r_here - (r_in + t / cb))) < 1e-9
 
 
 def test_mesh_watertight_light_and_featured(paper, paper_mesh):

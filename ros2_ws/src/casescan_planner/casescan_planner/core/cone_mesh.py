@@ -1,4 +1,4 @@
-"""Watertight triangle mesh of a :class:`~casescan_planner.core.casing.ConeCasing` true to its design.
+"""Watertight triangle mesh of a cone casing (:class:`ConeCasing`) true to its design.
 
 Construction (structured, conforming), in the cylindrical parameters ``(theta, z)`` of the
 workpiece frame:
@@ -42,7 +42,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Dict, List, Sequence, Tuple
+from typing import Any, List, Sequence, Tuple
 
 import numpy as np
 import trimesh
@@ -50,11 +50,12 @@ import trimesh
 from casescan_planner.core.casing import _wrap
 from casescan_planner.errors import CasingError
 
-#: z values on one column closer than this are one mesh vertex, m.
-MERGE_TOL = 1e-9
-#: Columns of a boss outline closer than this to an exact column (pocket edge, extreme,
-#: crossing) are dropped, rad.
-COLUMN_TOL = 1e-9
+#: z values on one column closer than this are one mesh vertex, m (far above the float32
+#: resolution of mesh files, so a written and re-read mesh keeps its vertices apart).
+MERGE_TOL = 1e-6
+#: Columns closer than this are one column (the outline's own columns win over the
+#: sampled ones of a boss outline), rad (about 1 um at a 0.5 m radius).
+COLUMN_TOL = 2e-6
 #: Passes that add columns at outline crossings before giving up.
 MAX_PASSES = 12
 #: Largest number of rows a narrow strip skips (see :func:`_layout`).
@@ -112,6 +113,19 @@ class _Boss:
         half = np.where(half < MERGE_TOL, 0.0, half)
         mid = self.z - alpha * p / a
         return mid - half, mid + half
+
+    def residual(self, theta: float, z: float) -> Tuple[float, float, float]:
+        """Outline equation ``(u r_nom(z))**2 + (z - z_c)**2 - R**2`` and its gradient.
+
+        :param theta: azimuth, rad.
+        :param z: height, m.
+        :returns: value (m^2), derivative by theta (m^2/rad) and by z (m).
+        """
+        u = float(_wrap(theta - self.theta))
+        a = self.a0 + self.tan_b * z
+        dz = z - self.z
+        return ((u * a) ** 2 + dz * dz - self.radius ** 2, 2.0 * u * a * a,
+                2.0 * u * u * a * self.tan_b + 2.0 * dz)
 
     def u_at_z(self, z: float) -> float:
         """Azimuth offset (>= 0) where the outline crosses height ``z``; NaN if it does not.
@@ -238,6 +252,30 @@ class _Layout:
     cuts: List[np.ndarray]
 
 
+def _boss_crossing(a: _Boss, b: _Boss, theta: float, z: float) -> float:
+    """Azimuth where two boss outlines cross, by Newton's method from a nearby point.
+
+    :param a: first outline.
+    :param b: second outline.
+    :param theta: starting azimuth (where two of their chords cross), rad.
+    :param z: starting height, m.
+    :returns: azimuth of the crossing, rad (the start if the iteration fails).
+    """
+    th, zz = theta, z
+    for _ in range(20):
+        fa, ga_t, ga_z = a.residual(th, zz)
+        fb, gb_t, gb_z = b.residual(th, zz)
+        det = ga_t * gb_z - ga_z * gb_t
+        if det == 0.0:
+            return theta
+        d_t = (fa * gb_z - ga_z * fb) / det
+        d_z = (ga_t * fb - fa * gb_t) / det
+        th, zz = th - d_t, zz - d_z
+        if abs(d_t) < 1e-14 and abs(d_z) < 1e-14:
+            break
+    return th if abs(_wrap(th - theta)) < 0.1 else theta
+
+
 def _layout(casing: Any, cols: np.ndarray, pockets: Sequence[_Pocket],
             bosses: Sequence[_Boss], rows: np.ndarray) -> Tuple[_Layout, List[float]]:
     """Cut the strips between the columns; report outline crossings inside strips.
@@ -258,6 +296,7 @@ def _layout(casing: Any, cols: np.ndarray, pockets: Sequence[_Pocket],
     fk: List[np.ndarray] = []
     fl: List[np.ndarray] = []
     fr: List[np.ndarray] = []
+    fb: List[np.ndarray] = []   # boss of a chord, -1 for other cuts
     for p in pockets:
         if p.half < math.pi:
             ks = np.flatnonzero(np.abs(_wrap(mid - p.theta)) < p.half)
@@ -268,7 +307,8 @@ def _layout(casing: Any, cols: np.ndarray, pockets: Sequence[_Pocket],
                 fk.append(ks)
                 fl.append(np.full(ks.size, z))
                 fr.append(np.full(ks.size, z))
-    for b in bosses:
+                fb.append(np.full(ks.size, -1))
+    for ib, b in enumerate(bosses):
         ks = np.flatnonzero(np.abs(_wrap(mid - b.theta)) < b.u_max)
         if not ks.size:
             continue
@@ -280,9 +320,11 @@ def _layout(casing: Any, cols: np.ndarray, pockets: Sequence[_Pocket],
             fk.append(ks[keep])
             fl.append(np.clip(zl[keep], 0.0, height))
             fr.append(np.clip(zr[keep], 0.0, height))
+            fb.append(np.full(int(keep.sum()), ib))
     f_k = np.concatenate(fk) if fk else np.zeros(0, dtype=np.int64)
     f_l = np.concatenate(fl) if fl else np.zeros(0)
     f_r = np.concatenate(fr) if fr else np.zeros(0)
+    f_b = np.concatenate(fb) if fb else np.zeros(0, dtype=np.int64)
     # rows: every strip, except where a slanted cut spans the row; a strip narrower than
     # the row gap keeps every m-th row (m = row gap / width, at most MAX_ROW_SKIP), so its
     # faces stay about as large as the others
@@ -302,6 +344,7 @@ def _layout(casing: Any, cols: np.ndarray, pockets: Sequence[_Pocket],
     c_k = np.concatenate([np.arange(n), np.arange(n), f_k, rk]).astype(np.int64)
     c_l = np.concatenate([np.zeros(n), np.full(n, height), f_l, inner_rows[rj]])
     c_r = np.concatenate([np.zeros(n), np.full(n, height), f_r, inner_rows[rj]])
+    c_b = np.concatenate([np.full(2 * n, -1), f_b, np.full(rk.size, -1)]).astype(np.int64)
     # parameter vertices: the cut ends on every column, merged within MERGE_TOL
     e_col = np.concatenate([c_k, (c_k + 1) % n])
     e_z = np.concatenate([c_l, c_r])
@@ -320,9 +363,10 @@ def _layout(casing: Any, cols: np.ndarray, pockets: Sequence[_Pocket],
     # per strip: sorted unique cuts, check for crossings
     order = np.lexsort((ri, li, c_k))
     c_k, li, ri = c_k[order], li[order], ri[order]
-    c_l, c_r = c_l[order], c_r[order]
+    c_l, c_r, c_b = c_l[order], c_r[order], c_b[order]
     dup = np.r_[False, (c_k[1:] == c_k[:-1]) & (li[1:] == li[:-1]) & (ri[1:] == ri[:-1])]
-    c_k, li, ri, c_l, c_r = c_k[~dup], li[~dup], ri[~dup], c_l[~dup], c_r[~dup]
+    c_k, li, ri = c_k[~dup], li[~dup], ri[~dup]
+    c_l, c_r, c_b = c_l[~dup], c_r[~dup], c_b[~dup]
     cross = np.flatnonzero((c_k[1:] == c_k[:-1]) & (ri[1:] < ri[:-1]))
     crossings: List[float] = []
     for a in cross:
@@ -332,10 +376,14 @@ def _layout(casing: Any, cols: np.ndarray, pockets: Sequence[_Pocket],
         db = c_r[b] - c_l[b]
         s = (c_l[b] - c_l[a]) / (da - db) if da != db else 0.5
         s = min(max(float(s), 0.0), 1.0)
-        if 1e-6 < s < 1.0 - 1e-6:
-            crossings.append(float(th0[k] + s * (th1[k] - th0[k])))
-        else:  # crossing at a column: split the strip instead
+        if not 1e-6 < s < 1.0 - 1e-6:  # crossing at a column: split the strip instead
             crossings.append(float(mid[k]))
+            continue
+        theta = float(th0[k] + s * (th1[k] - th0[k]))
+        if c_b[a] >= 0 and c_b[b] >= 0 and c_b[a] != c_b[b]:
+            theta = _boss_crossing(bosses[c_b[a]], bosses[c_b[b]], theta,
+                                   float(c_l[a] + s * da))
+        crossings.append(theta)
     bounds = np.searchsorted(c_k, np.arange(n + 1))
     cuts = [np.column_stack([li[bounds[k]:bounds[k + 1]], ri[bounds[k]:bounds[k + 1]]])
             for k in range(n)]
@@ -557,17 +605,3 @@ def _ramp(counts: np.ndarray) -> np.ndarray:
         return np.zeros(0, dtype=np.int64)
     starts = np.cumsum(counts) - counts
     return np.arange(total) - np.repeat(starts, counts)
-
-
-def outline_summary(mesh: trimesh.Trimesh) -> Dict[str, int]:
-    """Face counts of a mesh by kind, for logs: outer, inner, side walls and rims.
-
-    :param mesh: a casing mesh.
-    :returns: counts keyed ``'outer'``, ``'inner'``, ``'walls'`` (side walls and rims).
-    """
-    c = mesh.triangles_center
-    n = mesh.face_normals
-    r = np.hypot(c[:, 0], c[:, 1])
-    radial = (n[:, 0] * c[:, 0] + n[:, 1] * c[:, 1]) / np.maximum(r, 1e-12)
-    return {'outer': int(np.sum(radial > 0.5)), 'inner': int(np.sum(radial < -0.5)),
-            'walls': int(np.sum(np.abs(radial) <= 0.5))}

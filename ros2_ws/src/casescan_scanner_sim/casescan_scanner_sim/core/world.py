@@ -133,7 +133,8 @@ def fit_collision_mesh(mesh: trimesh.Trimesh, max_faces: int, max_error: float
                        ) -> Tuple[trimesh.Trimesh, float]:
     """Decimate ``mesh`` (vertex clustering) until it has at most ``max_faces`` faces.
 
-    The grid cell starts at the mesh's mean edge length and grows by 25 % per step.
+    The grid cell starts at the mesh's median edge length (long edges, such as those of a
+    ruled inner wall, do not inflate it) and grows by 25 % per step.
 
     :param mesh: input mesh, m.
     :param max_faces: face budget.
@@ -141,7 +142,7 @@ def fit_collision_mesh(mesh: trimesh.Trimesh, max_faces: int, max_error: float
     :returns: the decimated mesh and its grid spacing, m.
     :raises WorldError: when the budget needs a displacement above ``max_error``.
     """
-    spacing = float(np.mean(mesh.edges_unique_length))
+    spacing = float(np.median(mesh.edges_unique_length))
     while True:
         if spacing * math.sqrt(3.0) / 2.0 > max_error:
             raise WorldError(f'the casing mesh ({len(mesh.faces)} faces) cannot be decimated '
