@@ -23,7 +23,7 @@ import time
 from typing import Dict, List, Optional
 
 from casescan_planner.core.casing import paper_casing
-from casescan_planner.core.kinds import SCAN
+from casescan_planner.core.kinds import SCAN, SURFACE_CHOICES
 from casescan_planner.core.plan import paper_options, plan_scan
 from casescan_planner.core.scanner import paper_scanner
 from casescan_scanner_sim.core import executor as ex
@@ -93,7 +93,7 @@ def main(argv: Optional[List[str]] = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--rates', type=float, nargs='+', default=[60000.0, 480000.0])
     ap.add_argument('--max-sim-time', type=float, default=0.0)
-    ap.add_argument('--surfaces', default='both', choices=['outer', 'inner', 'both'])
+    ap.add_argument('--surfaces', default='both', choices=SURFACE_CHOICES)
     ap.add_argument('--positioner', default='follow', choices=list(ex.POSITIONER_MODES))
     ap.add_argument('--tracker-stride', type=int, default=3,
                     help='tracker line-of-sight test every N frames (as the node default)')

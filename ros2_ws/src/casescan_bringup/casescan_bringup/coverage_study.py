@@ -35,6 +35,7 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 import yaml
 
+from casescan_planner.core.kinds import SURFACES
 from casescan_scanner_sim.core import coverage_estimate as ce
 from casescan_scanner_sim.core.cell_check import CellModels
 from casescan_scanner_sim.core.motion import program_duration
@@ -551,7 +552,7 @@ def write_png(rows: Sequence[Row], path: str) -> str:
     for k, (s, lab) in enumerate(walls):
         ax.bar(x + (k - 1.5) * w, [100 * r.rate[s] for r in rows], w, label=lab)
     if any(r.full for r in rows):
-        for k, s in enumerate(('outer', 'inner')):
+        for k, s in enumerate(SURFACES):
             ax.bar(x + (k + 0.5) * w, [100 * (r.full or {}).get('rate', {}).get(s, 0.0)
                                        for r in rows], w, label=f'{s} (executor)')
     ax.axhline(99.5, color='k', lw=0.8, ls='--', label='goal 99.5 %')

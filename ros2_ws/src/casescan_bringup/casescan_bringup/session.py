@@ -28,6 +28,7 @@ from typing import Any, Callable, Optional, Sequence
 from casescan_common.core.processes import ChildProcess
 from casescan_common.core.ros_args import param_arg, ros_args
 from casescan_common.executables import ExecutableNotFound, executable_path
+from casescan_planner.core.kinds import SURFACE_CHOICES
 
 from .core.sessionconf import casing_parameters, load_config, progress_line
 from .errors import BringupError, SessionError, SimulatorDied
@@ -743,7 +744,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument('--point-rate', type=float, default=None, help='scanner points/s')
     p.add_argument('--time-scale', type=float, default=None,
                    help='0 = as fast as possible, 1 = real time, k = k x real time')
-    p.add_argument('--surfaces', choices=('outer', 'inner', 'both'), default=None)
+    p.add_argument('--surfaces', choices=SURFACE_CHOICES, default=None)
     p.add_argument('--method', choices=('paper', 'model', 'optimized'), default=None)
     p.add_argument('--casing', default=None, help='a casing of the config (small, paper)')
     p.add_argument('--start-index', type=int, default=None, help='first pose to run')
