@@ -8,6 +8,7 @@ from typing import Any, Iterable
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from .core.bag import TopicSpec, make_typestore
+from .core.sessionconf import casing_parameters
 from .errors import RecorderError
 
 
@@ -60,3 +61,29 @@ def typestore_for(msgtypes: Iterable[str]) -> Any:
         return make_typestore(dirs) if dirs else base
     except Exception as exc:
         raise RecorderError(f'cannot load message definitions of {missing}: {exc}') from exc
+
+
+def plan_request(config: dict[str, Any]) -> Any:
+    """Return the ``plan_scan`` request of a session (casing, scanner, method, options).
+
+    :param config: the runner's validated configuration (:mod:`.core.sessionconf`).
+    """
+    from casescan_msgs.srv import PlanScan
+
+    s = config['session']
+    req = PlanScan.Request()
+    for key, value in casing_parameters(config).items():
+        setattr(req.casing, key, value)
+    req.casing.frame_id = 'workpiece'
+    for key, value in (config.get('scanner') or {}).items():
+        setattr(req.scanner, key, float(value))
+    req.scanner.point_rate = float(s['point_rate'])
+    req.speed = float(s['speed'])
+    req.adjust_time = float(s['adjust_time'])
+    req.method = s['method']
+    req.deflection_angles = [float(a) for a in s.get('deflection_angles') or []]
+    req.deflection_margin = float(s.get('deflection_margin', 0.0))
+    req.compensate_overlap = bool(s.get('compensate_overlap', True))
+    req.surfaces = s['surfaces']
+    req.publish = True
+    return req

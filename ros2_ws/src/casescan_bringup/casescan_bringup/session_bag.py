@@ -16,7 +16,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any, Optional, Sequence
 
 import numpy as np
 
@@ -160,13 +160,21 @@ def load_session(bag_dir: Path) -> SessionData:
 
 def report_from_bag(bag_dir: Path, out_dir: Optional[Path] = None, *, spacing: float = 0.001,
                     tolerance: float = 0.001, cell: float = 0.005, ply: bool = True,
-                    casing: Optional[DesignCasing] = None) -> tuple[SessionReport,
-                                                                    dict[str, Path]]:
+                    casing: Optional[DesignCasing] = None,
+                    session_runs: Optional[Sequence[dict[str, Any]]] = None,
+                    recorder_lost: Optional[dict[str, Any]] = None
+                    ) -> tuple[SessionReport, dict[str, Path]]:
     """Read a session bag, compute the report and write it.
 
     :param bag_dir: rosbag2 directory.
     :param out_dir: where to write (default ``<bag_dir>/../report``).
     :param casing: design casing (default: from the bag's plan).
+    :param session_runs: the goal runs of a session whose simulator was restarted (rows of
+        :meth:`~casescan_bringup.core.session_runs.RunLog.rows`): summary ``session_runs``
+        and a "Session runs" section; None for none.
+    :param recorder_lost: what the bag of a recorder that died lost
+        (:func:`~casescan_bringup.core.session_runs.recorder_loss`): summary
+        ``recorder_lost`` and a line in the report; None for none.
     :returns: the report and the files written.
     :raises BagError: when the bag cannot be read.
     :raises ReportError: when the report cannot be computed (no usable plan and no casing
@@ -188,6 +196,10 @@ def report_from_bag(bag_dir: Path, out_dir: Optional[Path] = None, *, spacing: f
                      'recovery_lost_bytes': data.recovery_lost_bytes,
                      'duration_s': data.bag_duration, 'clock_span_s': data.clock_span,
                      'read_time_s': read_s}}
+    if session_runs:
+        extra['session_runs'] = [dict(row) for row in session_runs]
+    if recorder_lost is not None:
+        extra['recorder_lost'] = dict(recorder_lost)
     report = build_report(data.points, casing, plan=data.plan, status=data.status,
                           io_events=data.io_events, spacing=spacing, tolerance=tolerance,
                           cell=cell, surfaces=SURFACES, extra=extra)

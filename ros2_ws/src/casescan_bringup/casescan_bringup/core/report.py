@@ -234,8 +234,31 @@ def markdown(summary: dict[str, Any], figure_names: Sequence[str]) -> str:
             lines += ['', 'The bag was not closed (recorder killed) and was recovered; '
                       f"{b.get('recovery_lost_bytes', 0)} bytes after the last flushed chunk "
                       'were lost.']
+    lines += _session_lines(summary)
     lines += ['', '## Figures', ''] + [f'![{n}]({n})' for n in figure_names]
     return '\n'.join(lines) + '\n'
+
+
+def _session_lines(summary: dict[str, Any]) -> list[str]:
+    """Return the report lines of the session runs and of a recorder death ([] for none)."""
+    lines: list[str] = []
+    runs = summary.get('session_runs') or []
+    lost = summary.get('recorder_lost')
+    if runs:
+        lines += ['', '## Session runs', '',
+                  '| run | from pose | last completed pose | points | gap before, s | poses run '
+                  'again | outcome |', '|---|---|---|---|---|---|---|']
+        for i, row in enumerate(runs):
+            again = row.get('rerun_poses')
+            lines.append(f"| {i + 1} | {row['start_index']} | {row['last_completed']} | "
+                         f"{row['points']} | {row.get('gap_s', '')} | "
+                         f"{'' if not again else f'{again[0]}..{again[1]}'} | "
+                         f"{row['outcome']} |")
+    if lost is not None:
+        lines += ['', f"Recorder died (exit code {lost.get('exit_code')}): the bag keeps "
+                  f"{lost.get('messages_in_bag')} messages up to its last flushed chunk; later "
+                  'messages are lost.']
+    return lines
 
 
 def write_report(report: SessionReport, out_dir: Path, ply: bool = True) -> dict[str, Path]:
