@@ -20,7 +20,7 @@ ROS_KEYS = {'rclpy', 'launch', 'launch_ros', 'ros2bag', 'rosbag2_storage_mcap', 
             'ament_index_python', 'rcl_interfaces', 'tf2_ros', 'urdf', 'xacro',
             'robot_state_publisher', 'rosidl_interface_packages'}
 APT_KEYS = {'python3-numpy', 'python3-scipy', 'python3-matplotlib', 'python3-yaml',
-            'python3-pytest', 'python3-lxml', 'python3-pymodbus'}
+            'python3-pytest', 'python3-lxml', 'python3-pymodbus', 'python3-pil'}
 
 
 def manifests():

@@ -13,10 +13,13 @@
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>casescan_msgs</exec_depend>
   <exec_depend>python3-pymodbus</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>
+  <test_depend>rosgraph_msgs</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

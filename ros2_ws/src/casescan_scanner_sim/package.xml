@@ -20,6 +20,9 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-trimesh-pip</exec_depend>
   <exec_depend>python3-pybullet-pip</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>python3-pil</exec_depend>
   <!-- embreex (Embree ray casting) has no rosdep key: pip install -r requirements/lock.txt -->
 
   <test_depend>python3-pytest</test_depend>
