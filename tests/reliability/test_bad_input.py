@@ -132,6 +132,45 @@ def test_every_parameter_rejects_bad_values(graph: dict, ros: rh.RosTestNode, ke
     assert not failures, '\n'.join(failures)
 
 
+#: The module with each node's declaration table (docs/parameters/ is generated from them).
+TABLES = {'planner': 'casescan_planner.planner_node', 'io': 'casescan_io.io_node',
+          'sim': 'casescan_scanner_sim.scanner_sim_node',
+          'recorder': 'casescan_bringup.recorder_node'}
+#: Parameters rclpy declares on every node.
+RCLPY_PARAMS = {'use_sim_time', 'start_type_description_service'}
+
+
+@pytest.mark.parametrize('key', list(rh.NODES))
+def test_running_nodes_declare_their_reference_tables(graph: dict, ros: rh.RosTestNode,
+                                                      key: str) -> None:
+    """Each running node declares exactly its table: names, types, ranges, flags, defaults."""
+    import importlib
+
+    from rclpy.parameter import parameter_value_to_python
+
+    from casescan_common.core.params import TYPE_NAMES
+
+    specs = {s.name: s for s in importlib.import_module(TABLES[key]).PARAMETERS}
+    client = rh.ParamClient(ros, rh.node_fqn(key, NS))
+    assert set(client.names()) - RCLPY_PARAMS == set(specs)
+    descriptors = client.describe(sorted(specs))
+    values = client.get(sorted(specs))
+    overridden = set(graph['nodes'].params.get(key, {}))
+    for name, spec in specs.items():
+        d = descriptors[name]
+        assert TYPE_NAMES[d.type] == spec.type, name
+        assert (d.description, d.read_only, d.additional_constraints) == \
+            (spec.description, spec.read_only, spec.additional_constraints), name
+        ranges = [(r.from_value, r.to_value) for r in
+                  list(d.floating_point_range) + list(d.integer_range)]
+        assert ranges == ([tuple(spec.range)] if spec.range else []), name
+        if name not in overridden:
+            value = parameter_value_to_python(values[name])
+            assert (list(value) if isinstance(value, (list, tuple)) else value) == \
+                (list(spec.default) if isinstance(spec.default, (list, tuple))
+                 else spec.default), name
+
+
 def test_sim_rejects_a_missing_mesh_file(graph: dict, ros: rh.RosTestNode) -> None:
     """casing.mesh_file = a missing file must be refused at once, the old value kept."""
     client = rh.ParamClient(ros, rh.node_fqn('sim', NS))

@@ -145,6 +145,8 @@ class NodeSet:
     def __init__(self) -> None:
         """Start with no process."""
         self.procs: dict[str, NodeProcess] = {}
+        #: label -> the ``params`` it was started with.
+        self.params: dict[str, dict[str, Any]] = {}
 
     def start(self, label: str, key: str, **kwargs: Any) -> NodeProcess:
         """Start a node (see :func:`start_node`) under ``label``.
@@ -153,6 +155,7 @@ class NodeSet:
         """
         proc = start_node(key, **kwargs)
         self.procs[label] = proc
+        self.params[label] = dict(kwargs.get('params') or {})
         return proc
 
     def stop_all(self, sig: int = signal.SIGTERM, timeout: float = 15.0) -> dict[str, int]:

@@ -25,12 +25,13 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any, Optional
 
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                SetParametersResult)
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from std_msgs.msg import String
 
+from casescan_common.core.params import ParamSpec
 from casescan_common.node import run_node
+from casescan_common.params import declare_parameters
 
 from .conversions import message_class, qos_of, typestore_for
 from .core.bag import SESSION_TOPICS, BagWriter, TopicSpec
@@ -50,6 +51,35 @@ def _rss_mb() -> float:
         return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
+#: The recorder's parameters (declared from this table; docs/parameters/recorder.md is
+#: generated from it: python tools/gen_param_docs.py).
+PARAMETERS: tuple[ParamSpec, ...] = (
+    ParamSpec('bag_path', '', 'bag directory to create (must not exist); empty: '
+              'casescan_<date>_<time> in the working directory', read_only=True),
+    ParamSpec('topics', [t.name for t in SESSION_TOPICS],
+              'topics to record (relative names resolve in the node namespace)',
+              read_only=True),
+    ParamSpec('types', [t.msgtype for t in SESSION_TOPICS],
+              'message type of each topic, pkg/msg/Type, same order as topics', read_only=True),
+    ParamSpec('latched_topics',
+              [t.name for t in SESSION_TOPICS if t.durability == 'transient_local'],
+              'topics subscribed transient_local (latched publishers)', read_only=True),
+    ParamSpec('best_effort_topics',
+              [t.name for t in SESSION_TOPICS if t.reliability == 'best_effort'],
+              'topics subscribed best_effort (all others reliable)', read_only=True),
+    ParamSpec('depth', 1000, 'subscription history depth of the volatile topics', (1, 100000),
+              read_only=True),
+    ParamSpec('flush_period', 0.5, 'close the MCAP chunk and flush the file at least this '
+              'often, s', (0.01, 60.0)),
+    ParamSpec('max_queue_bytes', 512 * 2**20, 'bound of the write queue, bytes; messages '
+              'beyond it are dropped and counted', (2**20, 2**34)),
+    ParamSpec('status_period', 1.0, 'period of recorder/status, s', (0.05, 60.0),
+              read_only=True),
+    ParamSpec('summary_file', '', 'JSON summary written at the end; empty: <bag_path>/'
+              'recorder_summary.json', read_only=True),
+)
+
+
 class RecorderNode(Node):
     """Records the session topics to a rosbag2 (MCAP) through rosbags.
 
@@ -60,41 +90,7 @@ class RecorderNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         """Declare the parameters, open the bag, subscribe the topics."""
         super().__init__('casescan_recorder', **kwargs)
-        default_latched = [t.name for t in SESSION_TOPICS if t.durability == 'transient_local']
-        default_be = [t.name for t in SESSION_TOPICS if t.reliability == 'best_effort']
-        self.declare_parameter('bag_path', '', ParameterDescriptor(
-            description='bag directory to create (must not exist); empty: '
-                        'casescan_<date>_<time> in the working directory', read_only=True))
-        self.declare_parameter('topics', [t.name for t in SESSION_TOPICS], ParameterDescriptor(
-            description='topics to record (relative names resolve in the node namespace)',
-            read_only=True))
-        self.declare_parameter('types', [t.msgtype for t in SESSION_TOPICS], ParameterDescriptor(
-            description='message type of each topic, pkg/msg/Type, same order as topics',
-            read_only=True))
-        self.declare_parameter('latched_topics', default_latched, ParameterDescriptor(
-            description='topics subscribed transient_local (latched publishers)',
-            read_only=True))
-        self.declare_parameter('best_effort_topics', default_be, ParameterDescriptor(
-            description='topics subscribed best_effort (all others reliable)', read_only=True))
-        self.declare_parameter('depth', 1000, ParameterDescriptor(
-            description='subscription history depth of the volatile topics',
-            integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)],
-            read_only=True))
-        self.declare_parameter('flush_period', 0.5, ParameterDescriptor(
-            description='close the MCAP chunk and flush the file at least this often, s',
-            floating_point_range=[FloatingPointRange(from_value=0.01, to_value=60.0,
-                                                     step=0.0)]))
-        self.declare_parameter('max_queue_bytes', 512 * 2**20, ParameterDescriptor(
-            description='bound of the write queue, bytes; messages beyond it are dropped '
-                        'and counted',
-            integer_range=[IntegerRange(from_value=2**20, to_value=2**34, step=1)]))
-        self.declare_parameter('status_period', 1.0, ParameterDescriptor(
-            description='period of recorder/status, s',
-            floating_point_range=[FloatingPointRange(from_value=0.05, to_value=60.0,
-                                                     step=0.0)], read_only=True))
-        self.declare_parameter('summary_file', '', ParameterDescriptor(
-            description='JSON summary written at the end; empty: <bag_path>/'
-                        'recorder_summary.json', read_only=True))
+        declare_parameters(self, PARAMETERS)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         topics = list(self.get_parameter('topics').value)

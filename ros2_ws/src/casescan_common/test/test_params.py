@@ -79,7 +79,7 @@ def test_reference_table_rows() -> None:
     table = parameter_table(SPECS).splitlines()
     assert table[0] == '| name | type | default | range | read-only | description |'
     assert len(table) == 2 + len(SPECS)
-    assert table[2] == '| `rate` | double | `10` | 0.1 … 100 |  | steady rate, Hz |'
+    assert table[2] == '| `rate` | double | `10.0` | 0.1 … 100.0 |  | steady rate, Hz |'
     assert table[3] == '| `depth` | integer | `1000` | 1 … 100000 | yes | history depth |'
     assert table[4] == ("| `mode` | string | `'pause'` | `pause`, `fault` |  | "
                         'after the grace time |')

@@ -10,10 +10,9 @@ from __future__ import annotations
 
 import sys
 import threading
-from typing import Any, Dict, List, Optional
+from typing import Any, Dict, List, Optional, Tuple
 
-from rcl_interfaces.msg import (
-    FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult)
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -25,7 +24,9 @@ from std_srvs.srv import SetBool, Trigger
 from casescan_msgs.msg import IoEvent, IoState
 from casescan_msgs.srv import InjectFault
 
+from casescan_common.core.params import ParamSpec
 from casescan_common.node import run_node
+from casescan_common.params import declare_parameters
 
 from casescan_io.conversions import event_to_msg, image_to_msg
 from casescan_io.core.iomodule import CONFIG_LIMITS, TRACKING_LOSS_MODES, IoConfig, IoModule
@@ -62,8 +63,32 @@ _STATE_RATE = (0.1, 100.0)
 _POLL_RATE = (1.0, 1000.0)
 
 
-def _float_range(low: float, high: float) -> FloatingPointRange:
-    return FloatingPointRange(from_value=low, to_value=high, step=0.0)
+#: The io node's parameters (declared from this table; docs/parameters/io_node.md is
+#: generated from it: python tools/gen_param_docs.py).
+PARAMETERS: Tuple[ParamSpec, ...] = (
+    *(ParamSpec(name, float(getattr(IoConfig(), name)), text, CONFIG_LIMITS[name])
+      for name, text in _SECONDS.items()),
+    ParamSpec('tracking_loss_mode', IoConfig().tracking_loss_mode,
+              'tracking lost past tracking_grace while acquiring: pause (wait) or fault '
+              '(latch)', choices=TRACKING_LOSS_MODES),
+    ParamSpec('require_heartbeat', bool(IoConfig().require_heartbeat), 'heartbeat watchdog on'),
+    ParamSpec('auto_arm', bool(IoConfig().auto_arm), 'arm switch on at start and through faults'),
+    ParamSpec('trigger_feedback', bool(IoConfig().trigger_feedback),
+              'watch io/scanner/trigger_feedback for a stuck trigger'),
+    ParamSpec('state_rate', 10.0, 'steady publishing rate of io/state, Hz', _STATE_RATE),
+    ParamSpec('backend', 'ros', 'where the I/O image lives: ros (topics) or modbus (Modbus/TCP)',
+              read_only=True, choices=BACKENDS),
+    ParamSpec('modbus.host', '127.0.0.1', 'address of the Modbus/TCP I/O module',
+              read_only=True),
+    ParamSpec('modbus.port', 502, 'TCP port of the Modbus/TCP I/O module', (1, 65535),
+              read_only=True),
+    ParamSpec('modbus.device_id', 1, 'Modbus device (unit) id of the I/O module', (0, 255),
+              read_only=True),
+    ParamSpec('modbus.poll_rate', 100.0, 'exchanges per second with the Modbus module, Hz',
+              _POLL_RATE, read_only=True),
+    ParamSpec('modbus.timeout', 0.2, 'time allowed for one Modbus request, s', (0.01, 10.0),
+              read_only=True),
+)
 
 
 class IoNode(Node):
@@ -76,7 +101,7 @@ class IoNode(Node):
         """Declare the parameters, build the module, create topics, services and timers."""
         super().__init__('casescan_io')
         self._lock = threading.RLock()
-        self._declare_parameters()
+        declare_parameters(self, PARAMETERS)
         config = self._config_from({})
         config.validate()
         self._backend_name = self.get_parameter('backend').value
@@ -123,44 +148,6 @@ class IoNode(Node):
             + ('' if config.require_heartbeat else ' (watchdog off)'))
 
     # ------------------------------------------------------------------ parameters
-    def _declare_parameters(self) -> None:
-        for name, text in _SECONDS.items():
-            low, high = CONFIG_LIMITS[name]
-            self.declare_parameter(name, float(getattr(IoConfig(), name)), ParameterDescriptor(
-                description=text, floating_point_range=[_float_range(low, high)]))
-        self.declare_parameter('tracking_loss_mode', IoConfig().tracking_loss_mode,
-                               ParameterDescriptor(
-                                   description='tracking lost past tracking_grace while '
-                                               'acquiring: pause (wait) or fault (latch)',
-                                   additional_constraints='one of: '
-                                                          + ', '.join(TRACKING_LOSS_MODES)))
-        for name, text in (('require_heartbeat', 'heartbeat watchdog on'),
-                           ('auto_arm', 'arm switch on at start and through faults'),
-                           ('trigger_feedback', 'watch io/scanner/trigger_feedback for a '
-                                                'stuck trigger')):
-            self.declare_parameter(name, bool(getattr(IoConfig(), name)),
-                                   ParameterDescriptor(description=text))
-        self.declare_parameter('state_rate', 10.0, ParameterDescriptor(
-            description='steady publishing rate of io/state, Hz',
-            floating_point_range=[_float_range(*_STATE_RATE)]))
-        self.declare_parameter('backend', 'ros', ParameterDescriptor(
-            description='where the I/O image lives: ros (topics) or modbus (Modbus/TCP)',
-            additional_constraints='one of: ros, modbus', read_only=True))
-        self.declare_parameter('modbus.host', '127.0.0.1', ParameterDescriptor(
-            description='address of the Modbus/TCP I/O module', read_only=True))
-        self.declare_parameter('modbus.port', 502, ParameterDescriptor(
-            description='TCP port of the Modbus/TCP I/O module', read_only=True,
-            integer_range=[IntegerRange(from_value=1, to_value=65535, step=1)]))
-        self.declare_parameter('modbus.device_id', 1, ParameterDescriptor(
-            description='Modbus device (unit) id of the I/O module', read_only=True,
-            integer_range=[IntegerRange(from_value=0, to_value=255, step=1)]))
-        self.declare_parameter('modbus.poll_rate', 100.0, ParameterDescriptor(
-            description='exchanges per second with the Modbus module, Hz', read_only=True,
-            floating_point_range=[_float_range(*_POLL_RATE)]))
-        self.declare_parameter('modbus.timeout', 0.2, ParameterDescriptor(
-            description='time allowed for one Modbus request, s', read_only=True,
-            floating_point_range=[_float_range(0.01, 10.0)]))
-
     def _config_from(self, changes: Dict[str, Any]) -> IoConfig:
         values = {name: changes.get(name, self.get_parameter(name).value)
                   for name in _CORE_PARAMS}

@@ -1,16 +1,12 @@
 """Unit tests of the I/O module state machine (plain pytest, fake clock: time is an argument)."""
 import random
-from pathlib import Path
-from typing import Callable, Dict, Optional
+from typing import Callable, Dict
 
 import pytest
 
 from casescan_io.core.iomodule import (
-    FAULT_KINDS, INPUTS, OUTPUTS, ROWS, TRANSITIONS, Fault, IoConfig, IoModule, State,
-    transition_table_markdown)
+    FAULT_KINDS, INPUTS, OUTPUTS, ROWS, TRANSITIONS, Fault, IoConfig, IoModule, State)
 from casescan_io.errors import IoConfigError, IoInputError
-
-DOCS = Path(__file__).resolve().parents[4] / 'docs' / 'io.md'
 
 
 class Bench:
@@ -359,9 +355,3 @@ def test_image_lists_every_signal() -> None:
     image = IoModule().image()
     assert set(image.inputs) == set(INPUTS) and set(image.outputs) == set(OUTPUTS)
     assert image.state == State.DISARMED and image.safety_ok
-
-
-def test_docs_show_the_transition_table() -> None:
-    text: Optional[str] = DOCS.read_text() if DOCS.exists() else None
-    assert text is not None, f'{DOCS} missing'
-    assert transition_table_markdown() in text

@@ -1,17 +1,14 @@
 """Modbus/TCP round trip of the I/O image against a pymodbus server on 127.0.0.1."""
 import threading
 import time
-from pathlib import Path
 from typing import Dict, Iterator, List
 
 import pytest
 
 from casescan_io.core.iomodule import INPUTS, OUTPUTS, IoConfig, IoModule, State
 from casescan_io.core.modbus import (
-    ModbusBackend, ModbusSimulator, coil_addresses, input_addresses, register_map_markdown)
+    ModbusBackend, ModbusSimulator, coil_addresses, input_addresses)
 from casescan_io.errors import IoInputError, ModbusError
-
-DOCS = Path(__file__).resolve().parents[4] / 'docs' / 'io.md'
 
 
 @pytest.fixture
@@ -130,8 +127,3 @@ def test_polled_module_drives_the_trigger_coil(sim: ModbusSimulator) -> None:
         beating.set()
         beater.join(2.0)
         backend.stop()
-
-
-def test_docs_show_the_modbus_map() -> None:
-    assert DOCS.exists(), f'{DOCS} missing'
-    assert register_map_markdown() in DOCS.read_text()

@@ -21,14 +21,15 @@ from typing import Any, Dict, List, Optional, Tuple
 from casescan_msgs.msg import ScanPlan as ScanPlanMsg
 from casescan_msgs.srv import PlanScan
 from geometry_msgs.msg import PoseArray
-from rcl_interfaces.msg import (FloatingPointRange, ParameterDescriptor, ParameterType,
-                                SetParametersResult)
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from visualization_msgs.msg import MarkerArray
 
+from casescan_common.core.params import ParamSpec
 from casescan_common.node import run_node
+from casescan_common.params import declare_parameters
 
 from casescan_planner.conversions import (casing_from_msg, casing_msg_is_empty,
                                           options_from_request, plan_markers,
@@ -36,6 +37,7 @@ from casescan_planner.conversions import (casing_from_msg, casing_msg_is_empty,
                                           scanner_msg_is_empty)
 from casescan_planner.core.casing import casing_from_parameters, casing_summary, paper_casing
 from casescan_planner.core.export import write_plan
+from casescan_planner.core.kinds import SURFACE_CHOICES
 from casescan_planner.core.plan import PlanOptions, ScanPlan, plan_scan
 from casescan_planner.core.scanner import ScannerModel, paper_scanner
 from casescan_planner.errors import PlannerError
@@ -47,49 +49,51 @@ _CASING = paper_casing(with_features=False)
 _SCANNER = paper_scanner()
 _OPTIONS = PlanOptions()
 
-# name: (default, description, (from, to) or None)
-_PARAMS: Dict[str, Tuple[Any, str, Optional[Tuple[float, float]]]] = {
-    'casing.bottom_radius': (_CASING.bottom_radius, 'Outer radius R0 at the bottom rim, m',
-                             (0.01, 20.0)),
-    'casing.height': (_CASING.height, 'Axial height H, m', (0.01, 20.0)),
-    'casing.cone_angle': (_CASING.cone_angle, 'Cone half-angle beta, rad (< 80 deg)',
-                          (0.0, 80.0 * _DEG)),
-    'casing.wall_thickness': (_CASING.wall_thickness,
-                              'Nominal wall thickness normal to the wall, m', (0.0001, 0.5)),
-    'casing.mesh_file': ('', 'Mesh of the real part (STL/OBJ/PLY, m or mm, any placement: '
-                         "its axis is fitted); '' = parametric cone", None),
-    'casing.with_features': (True, 'Parametric cone: add the milled pockets, ribs, bosses',
-                             None),
-    'scanner.standoff': (_SCANNER.standoff, 'Best working distance AW, m', (0.01, 5.0)),
-    'scanner.standoff_min': (_SCANNER.standoff_min, 'Nearest measurable ray length, m',
-                             (0.0, 5.0)),
-    'scanner.standoff_max': (_SCANNER.standoff_max, 'Farthest measurable ray length, m',
-                             (0.01, 5.0)),
-    'scanner.field_width': (_SCANNER.field_width, 'Transverse field width at the standoff, m',
-                            (0.001, 5.0)),
-    'scanner.field_height': (_SCANNER.field_height,
-                             'Vertical field height at the standoff (ring pitch), m',
-                             (0.001, 5.0)),
-    'scanner.fan_angle': (_SCANNER.fan_angle, 'Transverse fan angle alpha, rad',
-                          (0.001, 2.96)),
-    'scanner.sector_angle': (_SCANNER.sector_angle, 'Vertical sector angle theta, rad',
-                             (0.001, 2.96)),
-    'motion.speed': (_OPTIONS.speed, 'Linear scanning speed v, m/s', (0.0001, 2.0)),
-    'motion.adjust_time': (_OPTIONS.adjust_time, 'Duration of one posture adjustment t, s',
-                           (0.0, 60.0)),
-    'plan.method': ('paper', "Planning method: 'paper' (gamma per ring), 'model' (Eq. 10) or "
-                    "'optimized' (tracker-aware, turntable indexing, default cell)",
-                    None),
-    'plan.deflection_angles': (list(_OPTIONS.deflection_angles),
-                               "Method 'paper': deflection angle per ring, rad", None),
-    'plan.deflection_margin': (0.0, "Method 'model': margin below gamma_max, rad",
-                               (0.0, 30.0 * _DEG)),
-    'plan.compensate_overlap': (True, 'Repeated-area compensation (paper Eq. 16-17)', None),
-    'plan.surfaces': ('both', "Walls to scan: 'outer', 'inner' or 'both'", None),
-    'frame_id': ('workpiece', 'Frame of the plan (the workpiece frame)', None),
-    'export.rapid_file': ('', "Write the plan to this file on every replan (.mod RAPID, .csv, "
-                          ".json); '' = off", None),
-}
+#: The planner's parameters (declared from this table; docs/parameters/planner_node.md is
+#: generated from it: python tools/gen_param_docs.py).
+PARAMETERS: Tuple[ParamSpec, ...] = (
+    ParamSpec('casing.bottom_radius', _CASING.bottom_radius,
+              'Outer radius R0 at the bottom rim, m', (0.01, 20.0)),
+    ParamSpec('casing.height', _CASING.height, 'Axial height H, m', (0.01, 20.0)),
+    ParamSpec('casing.cone_angle', _CASING.cone_angle, 'Cone half-angle beta, rad (< 80 deg)',
+              (0.0, 80.0 * _DEG)),
+    ParamSpec('casing.wall_thickness', _CASING.wall_thickness,
+              'Nominal wall thickness normal to the wall, m', (0.0001, 0.5)),
+    ParamSpec('casing.mesh_file', '', 'Mesh of the real part (STL/OBJ/PLY, m or mm, any '
+              "placement: its axis is fitted); '' = parametric cone"),
+    ParamSpec('casing.with_features', True,
+              'Parametric cone: add the milled pockets, ribs, bosses'),
+    ParamSpec('scanner.standoff', _SCANNER.standoff, 'Best working distance AW, m',
+              (0.01, 5.0)),
+    ParamSpec('scanner.standoff_min', _SCANNER.standoff_min, 'Nearest measurable ray length, m',
+              (0.0, 5.0)),
+    ParamSpec('scanner.standoff_max', _SCANNER.standoff_max,
+              'Farthest measurable ray length, m', (0.01, 5.0)),
+    ParamSpec('scanner.field_width', _SCANNER.field_width,
+              'Transverse field width at the standoff, m', (0.001, 5.0)),
+    ParamSpec('scanner.field_height', _SCANNER.field_height,
+              'Vertical field height at the standoff (ring pitch), m', (0.001, 5.0)),
+    ParamSpec('scanner.fan_angle', _SCANNER.fan_angle, 'Transverse fan angle alpha, rad',
+              (0.001, 2.96)),
+    ParamSpec('scanner.sector_angle', _SCANNER.sector_angle, 'Vertical sector angle theta, rad',
+              (0.001, 2.96)),
+    ParamSpec('motion.speed', _OPTIONS.speed, 'Linear scanning speed v, m/s', (0.0001, 2.0)),
+    ParamSpec('motion.adjust_time', _OPTIONS.adjust_time,
+              'Duration of one posture adjustment t, s', (0.0, 60.0)),
+    ParamSpec('plan.method', 'paper', "Planning method: 'paper' (gamma per ring), 'model' "
+              "(Eq. 10) or 'optimized' (tracker-aware, turntable indexing, default cell)"),
+    ParamSpec('plan.deflection_angles', list(_OPTIONS.deflection_angles),
+              "Method 'paper': deflection angle per ring, rad"),
+    ParamSpec('plan.deflection_margin', 0.0, "Method 'model': margin below gamma_max, rad",
+              (0.0, 30.0 * _DEG)),
+    ParamSpec('plan.compensate_overlap', True, 'Repeated-area compensation (paper Eq. 16-17)'),
+    ParamSpec('plan.surfaces', 'both', "Walls to scan: 'outer', 'inner' or 'both'",
+              choices=SURFACE_CHOICES),
+    ParamSpec('frame_id', 'workpiece', 'Frame of the plan (the workpiece frame)'),
+    ParamSpec('export.rapid_file', '', 'Write the plan to this file on every replan (.mod '
+              "RAPID, .csv, .json); '' = off"),
+)
+_DEFAULTS: Dict[str, Any] = {spec.name: spec.default for spec in PARAMETERS}
 
 
 def _qos() -> QoSProfile:
@@ -97,28 +101,6 @@ def _qos() -> QoSProfile:
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
-
-
-def _descriptor(name: str, default: Any, text: str,
-                bounds: Optional[Tuple[float, float]]) -> ParameterDescriptor:
-    """Build the parameter descriptor of one planner parameter.
-
-    :returns: the descriptor (with a floating point range for bounded numbers).
-    """
-    desc = ParameterDescriptor(name=name, description=text)
-    if isinstance(default, bool):
-        desc.type = ParameterType.PARAMETER_BOOL
-    elif isinstance(default, float):
-        desc.type = ParameterType.PARAMETER_DOUBLE
-    elif isinstance(default, str):
-        desc.type = ParameterType.PARAMETER_STRING
-    elif isinstance(default, list):
-        desc.type = ParameterType.PARAMETER_DOUBLE_ARRAY
-    if bounds is not None:
-        desc.floating_point_range = [FloatingPointRange(from_value=float(bounds[0]),
-                                                        to_value=float(bounds[1]),
-                                                        step=0.0)]
-    return desc
 
 
 def plan_from_values(values: Dict[str, Any]) -> ScanPlan:
@@ -165,8 +147,7 @@ class PlannerNode(Node):
         :raises PlannerError: if the initial parameters cannot be planned.
         """
         super().__init__('casescan_planner', **kwargs)
-        for name, (default, text, bounds) in _PARAMS.items():
-            self.declare_parameter(name, default, _descriptor(name, default, text, bounds))
+        declare_parameters(self, PARAMETERS)
         qos = _qos()
         self._pub_path = self.create_publisher(PoseArray, 'scan_path', qos)
         self._pub_plan = self.create_publisher(ScanPlanMsg, 'scan_plan', qos)
@@ -190,7 +171,7 @@ class PlannerNode(Node):
         :param overrides: parameters about to be set.
         :returns: name -> value.
         """
-        values = {name: self.get_parameter(name).value for name in _PARAMS}
+        values = {name: self.get_parameter(name).value for name in _DEFAULTS}
         for p in overrides or []:
             if p.name in values:
                 values[p.name] = p.value
@@ -225,9 +206,9 @@ class PlannerNode(Node):
         :returns: success, or failure with the planner's reason.
         """
         for p in params:
-            if p.name not in _PARAMS:
+            if p.name not in _DEFAULTS:
                 continue
-            default = _PARAMS[p.name][0]
+            default = _DEFAULTS[p.name]
             if isinstance(default, float) and not math.isfinite(float(p.value)):
                 return SetParametersResult(successful=False,
                                            reason=f'{p.name} must be finite, got {p.value}')

@@ -14,14 +14,13 @@ import os
 import sys
 import threading
 import time
-from typing import Any, List, Optional
+from typing import Any, List, Optional, Tuple
 
 import numpy as np
 from casescan_msgs.action import ExecuteScan
 from casescan_msgs.msg import IoState, ScanPlan, ScanProgress
 from geometry_msgs.msg import PoseStamped
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                SetParametersResult)
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.executors import MultiThreadedExecutor
@@ -33,7 +32,9 @@ from sensor_msgs.msg import JointState, PointCloud2
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
+from casescan_common.core.params import ParamSpec
 from casescan_common.node import run_node
+from casescan_common.params import declare_parameters
 from casescan_planner.conversions import plan_from_msg
 from casescan_planner.core import transforms as tf
 from casescan_planner.core.kinds import SCAN
@@ -53,17 +54,107 @@ NODE_NAME = 'casescan_scanner_sim'
 #: scanner (defined in the planner core).
 _PAPER_CASING = paper_casing(with_features=False)
 _PAPER_SCANNER = paper_scanner()
+TRIGGER_SOURCES = ('io', 'plan')
 
 #: Parameters that need the world (casing mesh, cell, tracker) to be rebuilt.
 _WORLD_PREFIXES = ('casing.', 'cell.', 'scanner.', 'tracker.')
 
 
-def _float_range(lo: float, hi: float) -> List[FloatingPointRange]:
-    return [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
+def _parameter_table() -> Tuple[ParamSpec, ...]:
+    """Return the simulator's parameters (defaults of the cell from ``default_cell()``)."""
+    from casescan_scanner_sim.core.cell import default_cell
+    cell = default_cell()
+    rob = np.asarray(cell.robot_base, dtype=float)
+    pos = np.asarray(cell.positioner_base, dtype=float)
+    trk = np.asarray(cell.tracker, dtype=float)
+    mnt = np.asarray(cell.scanner_mount, dtype=float)
+
+    specs: list[ParamSpec] = []
+
+    def fl(name: str, value: float, lo: float, hi: float, text: str) -> None:
+        specs.append(ParamSpec(name, float(value), text, (float(lo), float(hi))))
+
+    def it(name: str, value: int, lo: int, hi: int, text: str) -> None:
+        specs.append(ParamSpec(name, int(value), text, (int(lo), int(hi))))
+
+    def other(name: str, value: Any, text: str, choices: Tuple[str, ...] = ()) -> None:
+        specs.append(ParamSpec(name, value, text, choices=choices))
+
+    fl('time_scale', 1.0, 0.0, 1000.0,
+       '1 = real time, k = k x real time, 0 = as fast as possible')
+    other('trigger_source', 'io', "scanner trigger: 'io' (io/scanner/trigger) or 'plan' "
+          '(the plan trigger flags, standalone runs)', TRIGGER_SOURCES)
+    fl('frame_rate', 60.0, 1.0, 1000.0, 'simulation frames per second, Hz')
+    fl('point_rate', 60000.0, 1.0, _PAPER_SCANNER.point_rate,
+       'scanner measurements per second')
+    it('points_qos_depth', 1000, 1, 10000, 'keep-last depth of the points topic (reliable)')
+    other('noise', True, 'add scanner and tracker noise')
+    other('positioner.mode', 'follow', "plans without positioner_yaw: 'follow' (the "
+          'turntable presents every scan move to the robot, turning during adjustments, '
+          "rises and approaches only) or 'fixed' (the casing stays at cell.positioner_yaw, "
+          'the paper set-up; unreachable poses are then reported and skipped)',
+          tuple(ex.POSITIONER_MODES))
+    other('unreachable', 'skip', "unreachable plan poses: 'skip' (leave them and the scan "
+          'moves touching them out, retreat and approach around them, report them in the '
+          "result) or 'abort' (refuse to run the plan)", tuple(ex.UNREACHABLE_MODES))
+    it('tracker_stride', 3, 1, 1000, 'tracker line-of-sight test every N frames (volume '
+       'and facing every frame)')
+    it('batch_frames', 30, 1, 1000, 'frames computed per batch (IK, tracker, laser)')
+    fl('state_rate', 60.0, 0.0, 1000.0, 'scanner_pose and joint_states rate in simulated '
+       'time, Hz (0 = every frame); bounds the DDS load when time_scale is 0')
+    fl('collision_margin', 0.005, 0.0, 0.5, 'collision clearance margin, m')
+    it('collision_stride', 6, 1, 10000, 'collision check every N frames (and at '
+       'every segment end)')
+    other('frame_id', 'workpiece', 'frame of points, scanner_pose and plans')
+    fl('heartbeat_rate', 10.0, 1.0, 100.0, 'robot heartbeat messages per second, Hz')
+    fl('heartbeat_stall_limit', 3.0, 0.1, 60.0,
+       'the heartbeat stops when the simulation loop made no progress for this long, s '
+       '(wall clock)')
+    fl('feedback_rate', 4.0, 0.1, 50.0, 'action feedback and sim/status rate (wall), Hz')
+    fl('trigger_wait', 0.5, 0.0, 5.0,
+       "trigger_source 'io', time_scale != 1: at the start of a scan move, hold simulated "
+       'time until the io trigger rises, at most this long (wall), s; 0 = never hold')
+    other('wait_for_ready', True, "trigger_source 'io': hold the robot while the io "
+          'module is DISARMED (after a fault reset, before arming)')
+    fl('transit_speed', mo.DEFAULT_TRANSIT_SPEED, 0.001, 2.0,
+       'speed of rises, approaches and retreats, m/s')
+    fl('accel', mo.DEFAULT_ACCEL, 0.01, 10.0, 'acceleration limit of linear moves, m/s^2')
+    fl('casing.bottom_radius', _PAPER_CASING.bottom_radius, 0.01, 20.0,
+       'outer radius at z = 0, m')
+    fl('casing.height', _PAPER_CASING.height, 0.01, 20.0, 'axial height, m')
+    fl('casing.cone_angle', _PAPER_CASING.cone_angle, 0.0, math.radians(80.0),
+       'cone half-angle, rad')
+    fl('casing.wall_thickness', _PAPER_CASING.wall_thickness, 0.0001, 1.0,
+       'nominal wall thickness, m')
+    other('casing.mesh_file', '', 'mesh of the real part (STL/OBJ/PLY, m or mm, any '
+          "placement: its axis is fitted); '' = parametric cone")
+    other('casing.with_features', True, 'parametric cone: add the milled features')
+    fl('casing.mesh_spacing', 0.01, 0.001, 0.1, 'grid spacing of the parametric mesh, m')
+    other('cell.robot_base_xyz', [float(v) for v in rob[:3, 3]],
+          'robot base position in the world, m')
+    other('cell.positioner_xyz', [float(v) for v in pos[:3, 3]],
+          'positioner base position in the world, m')
+    fl('cell.positioner_yaw', float(getattr(cell, 'yaw', 0.0)), -2 * math.pi,
+       2 * math.pi, 'positioner yaw when the plan gives none, rad')
+    other('cell.tracker_xyz', [float(v) for v in trk[:3, 3]],
+          'tracker position in the world, m')
+    other('cell.tracker_rpy', [float(v) for v in tf.rpy_from_matrix(trk[:3, :3])],
+          'tracker orientation (roll, pitch, yaw) in the world, rad')
+    other('scanner.mount_xyz', [float(v) for v in mnt[:3, 3]],
+          'tool0 -> scanner translation, m')
+    other('scanner.mount_rpy', [float(v) for v in tf.rpy_from_matrix(mnt[:3, :3])],
+          'tool0 -> scanner rotation (roll, pitch, yaw), rad')
+    it('tracker.min_targets', 4, 1, 20, 'visible targets needed for tracking')
+    fl('tracker.sigma_position', 3e-5, 0.0, 0.01, 'tracker position noise, m')
+    fl('tracker.sigma_orientation', 5e-6, 0.0, 0.01, 'tracker orientation noise, rad')
+    it('seed', -1, -1, 2 ** 31 - 1, 'random seed, -1 = random')
+    other('snapshot_dir', '/tmp/casescan_snapshots', 'directory of sim/snapshot PNGs')
+    return tuple(specs)
 
 
-def _int_range(lo: int, hi: int) -> List[IntegerRange]:
-    return [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
+#: The simulator's parameters (declared from this table; docs/parameters/scanner_sim_node.md
+#: is generated from it: python tools/gen_param_docs.py).
+PARAMETERS = _parameter_table()
 
 
 class ScannerSimNode(Node):
@@ -72,7 +163,7 @@ class ScannerSimNode(Node):
     def __init__(self) -> None:
         """Declare parameters, build the simulated cell, create topics and servers."""
         super().__init__(NODE_NAME)
-        self._declare_parameters()
+        declare_parameters(self, PARAMETERS)
         self._lock = threading.Lock()
         self._pub_lock = threading.Lock()
         # the heartbeat state has its own lock, so the heartbeat thread never waits for the
@@ -149,95 +240,6 @@ class ScannerSimNode(Node):
             + ('' if self._sim else f'; simulated cell NOT built: {self._sim_error}'))
 
     # ------------------------------------------------------------------ parameters
-    def _declare_parameters(self) -> None:
-        """Declare every parameter with its descriptor and range."""
-        from casescan_scanner_sim.core.cell import default_cell
-        cell = default_cell()
-        rob = np.asarray(cell.robot_base, dtype=float)
-        pos = np.asarray(cell.positioner_base, dtype=float)
-        trk = np.asarray(cell.tracker, dtype=float)
-        mnt = np.asarray(cell.scanner_mount, dtype=float)
-
-        def fl(name: str, value: float, lo: float, hi: float, text: str) -> None:
-            self.declare_parameter(name, float(value), ParameterDescriptor(
-                description=text, floating_point_range=_float_range(lo, hi)))
-
-        def it(name: str, value: int, lo: int, hi: int, text: str) -> None:
-            self.declare_parameter(name, int(value), ParameterDescriptor(
-                description=text, integer_range=_int_range(lo, hi)))
-
-        def other(name: str, value: Any, text: str) -> None:
-            self.declare_parameter(name, value, ParameterDescriptor(description=text))
-
-        fl('time_scale', 1.0, 0.0, 1000.0,
-           '1 = real time, k = k x real time, 0 = as fast as possible')
-        other('trigger_source', 'io', "scanner trigger: 'io' (io/scanner/trigger) or 'plan' "
-              '(the plan trigger flags, standalone runs)')
-        fl('frame_rate', 60.0, 1.0, 1000.0, 'simulation frames per second, Hz')
-        fl('point_rate', 60000.0, 1.0, _PAPER_SCANNER.point_rate,
-           'scanner measurements per second')
-        it('points_qos_depth', 1000, 1, 10000, 'keep-last depth of the points topic (reliable)')
-        other('noise', True, 'add scanner and tracker noise')
-        other('positioner.mode', 'follow', "plans without positioner_yaw: 'follow' (the "
-              'turntable presents every scan move to the robot, turning during adjustments, '
-              "rises and approaches only) or 'fixed' (the casing stays at cell.positioner_yaw, "
-              'the paper set-up; unreachable poses are then reported and skipped)')
-        other('unreachable', 'skip', "unreachable plan poses: 'skip' (leave them and the scan "
-              'moves touching them out, retreat and approach around them, report them in the '
-              "result) or 'abort' (refuse to run the plan)")
-        it('tracker_stride', 3, 1, 1000, 'tracker line-of-sight test every N frames (volume '
-           'and facing every frame)')
-        it('batch_frames', 30, 1, 1000, 'frames computed per batch (IK, tracker, laser)')
-        fl('state_rate', 60.0, 0.0, 1000.0, 'scanner_pose and joint_states rate in simulated '
-           'time, Hz (0 = every frame); bounds the DDS load when time_scale is 0')
-        fl('collision_margin', 0.005, 0.0, 0.5, 'collision clearance margin, m')
-        it('collision_stride', 6, 1, 10000, 'collision check every N frames (and at '
-           'every segment end)')
-        other('frame_id', 'workpiece', 'frame of points, scanner_pose and plans')
-        fl('heartbeat_rate', 10.0, 1.0, 100.0, 'robot heartbeat messages per second, Hz')
-        fl('heartbeat_stall_limit', 3.0, 0.1, 60.0,
-           'the heartbeat stops when the simulation loop made no progress for this long, s '
-           '(wall clock)')
-        fl('feedback_rate', 4.0, 0.1, 50.0, 'action feedback and sim/status rate (wall), Hz')
-        fl('trigger_wait', 0.5, 0.0, 5.0,
-           "trigger_source 'io', time_scale != 1: at the start of a scan move, hold simulated "
-           'time until the io trigger rises, at most this long (wall), s; 0 = never hold')
-        other('wait_for_ready', True, "trigger_source 'io': hold the robot while the io "
-              'module is DISARMED (after a fault reset, before arming)')
-        fl('transit_speed', mo.DEFAULT_TRANSIT_SPEED, 0.001, 2.0,
-           'speed of rises, approaches and retreats, m/s')
-        fl('accel', mo.DEFAULT_ACCEL, 0.01, 10.0, 'acceleration limit of linear moves, m/s^2')
-        fl('casing.bottom_radius', _PAPER_CASING.bottom_radius, 0.01, 20.0,
-           'outer radius at z = 0, m')
-        fl('casing.height', _PAPER_CASING.height, 0.01, 20.0, 'axial height, m')
-        fl('casing.cone_angle', _PAPER_CASING.cone_angle, 0.0, math.radians(80.0),
-           'cone half-angle, rad')
-        fl('casing.wall_thickness', _PAPER_CASING.wall_thickness, 0.0001, 1.0,
-           'nominal wall thickness, m')
-        other('casing.mesh_file', '', 'mesh of the real part (STL/OBJ/PLY, m or mm, any '
-              "placement: its axis is fitted); '' = parametric cone")
-        other('casing.with_features', True, 'parametric cone: add the milled features')
-        fl('casing.mesh_spacing', 0.01, 0.001, 0.1, 'grid spacing of the parametric mesh, m')
-        other('cell.robot_base_xyz', [float(v) for v in rob[:3, 3]],
-              'robot base position in the world, m')
-        other('cell.positioner_xyz', [float(v) for v in pos[:3, 3]],
-              'positioner base position in the world, m')
-        fl('cell.positioner_yaw', float(getattr(cell, 'yaw', 0.0)), -2 * math.pi,
-           2 * math.pi, 'positioner yaw when the plan gives none, rad')
-        other('cell.tracker_xyz', [float(v) for v in trk[:3, 3]],
-              'tracker position in the world, m')
-        other('cell.tracker_rpy', [float(v) for v in tf.rpy_from_matrix(trk[:3, :3])],
-              'tracker orientation (roll, pitch, yaw) in the world, rad')
-        other('scanner.mount_xyz', [float(v) for v in mnt[:3, 3]],
-              'tool0 -> scanner translation, m')
-        other('scanner.mount_rpy', [float(v) for v in tf.rpy_from_matrix(mnt[:3, :3])],
-              'tool0 -> scanner rotation (roll, pitch, yaw), rad')
-        it('tracker.min_targets', 4, 1, 20, 'visible targets needed for tracking')
-        fl('tracker.sigma_position', 3e-5, 0.0, 0.01, 'tracker position noise, m')
-        fl('tracker.sigma_orientation', 5e-6, 0.0, 0.01, 'tracker orientation noise, rad')
-        it('seed', -1, -1, 2 ** 31 - 1, 'random seed, -1 = random')
-        other('snapshot_dir', '/tmp/casescan_snapshots', 'directory of sim/snapshot PNGs')
-
     def _p(self, name: str) -> Any:
         """Return the current value of a parameter."""
         return self.get_parameter(name).value
@@ -247,7 +249,7 @@ class ScannerSimNode(Node):
         world_change = False
         for p in params:
             v = p.value
-            if p.name == 'trigger_source' and v not in ('io', 'plan'):
+            if p.name == 'trigger_source' and v not in TRIGGER_SOURCES:
                 return SetParametersResult(successful=False,
                                            reason="trigger_source must be 'io' or 'plan'")
             if p.name == 'positioner.mode' and v not in ex.POSITIONER_MODES:
