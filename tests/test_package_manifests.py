@@ -96,12 +96,10 @@ IMPORT_KEYS = {
 #: package.xml must name in a comment.
 PIP_ONLY = {'embreex': 'embreex', 'rosbags': 'rosbags', 'lz4': 'rosbags',
             'backports': 'rosbags'}
-#: Imports that break the rules until their fix lands (issue 16, arch-data: ``compare.py``
-#: moves out of the simulator package; the coverage-estimate test stops importing the
-#: report). (package, file, import). Each must still occur: delete it here once fixed.
+#: Imports that break the rules until their fix lands (issue 16: the coverage-estimate test
+#: of the simulator stops importing the report of casescan_bringup, which depends on the
+#: simulator). (package, file, import). Each must still occur: delete it here once fixed.
 PENDING = {
-    ('casescan_scanner_sim', 'casescan_scanner_sim/compare.py', 'casescan_bringup'),
-    ('casescan_scanner_sim', 'casescan_scanner_sim/compare.py', 'matplotlib'),
     ('casescan_scanner_sim', 'test/test_core_coverage_estimate.py', 'casescan_bringup'),
 }
 RUN_TAGS = ('depend', 'exec_depend')

@@ -22,6 +22,8 @@
   <test_depend>python3-pytest</test_depend>
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>
+  <test_depend>ament_index_python</test_depend>
+  <!-- rosbags (tests: decoding rosbags messages) has no rosdep key: pip install -r requirements/lock.txt -->
 
   <export>
     <build_type>ament_python</build_type>
