@@ -22,6 +22,7 @@ import pytest
 
 from casescan_common.testing import (NodeProcess, RosTestNode, executable_path,  # noqa: F401
                                      ros_environment)
+from casescan_common.testing import emit_report
 from casescan_common.testing import start_node as start_executable
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -552,27 +553,22 @@ class CaseTable:
 
 
 def table_fixture(table: CaseTable) -> Callable[..., Any]:
-    """Make a module-scoped autouse fixture that prints ``table`` after the module's tests.
+    """Make a module-scoped autouse fixture that reports ``table`` after the module's tests.
 
-    The table goes to the terminal (pytest's terminal reporter, not captured) and, when
-    ``CASESCAN_RELIABILITY_TABLES`` names a directory, to a Markdown file in it.
+    The table is printed at the end of the run (:func:`casescan_common.testing.emit_report`,
+    also from pytest-xdist workers) and, when ``CASESCAN_RELIABILITY_TABLES`` names a
+    directory, written to a Markdown file in it.
     """
     @pytest.fixture(scope='module', autouse=True)
     def _print_table(request: pytest.FixtureRequest) -> Iterator[None]:
         yield
         text = table.render()
-        capture = request.config.pluginmanager.getplugin('capturemanager')
-        reporter = request.config.pluginmanager.getplugin('terminalreporter')
-        if reporter is not None and capture is not None:
-            with capture.global_and_fixture_disabled():
-                reporter.write_line('')
-                for line in text.splitlines():
-                    reporter.write_line(line)
+        name = table.title.split(':')[0].replace(' ', '_')
+        emit_report(name, text)
         out_dir = os.environ.get('CASESCAN_RELIABILITY_TABLES')
         if out_dir:
             Path(out_dir).mkdir(parents=True, exist_ok=True)
-            name = table.title.split(':')[0].replace(' ', '_') + '.md'
-            (Path(out_dir) / name).write_text(text + '\n')
+            (Path(out_dir) / f'{name}.md').write_text(text + '\n')
     return _print_table
 
 

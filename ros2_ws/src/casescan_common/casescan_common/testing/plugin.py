@@ -10,6 +10,9 @@ root and from a package directory (``colcon test``).
   ros_args=None, env=None, args=None)`` returning a started :class:`~.nodes.NodeProcess`;
   everything it started is stopped at teardown, and the test fails if a process had to be
   killed because it ignored SIGTERM.
+
+Texts given to :func:`~casescan_common.testing.reports.emit_report` (tables of cases) are
+printed at the end of the run, also from pytest-xdist workers.
 """
 from __future__ import annotations
 
@@ -18,16 +21,41 @@ from typing import Any, Callable, Iterator, Optional
 
 import pytest
 
+from casescan_common.testing import reports
 from casescan_common.testing.domain import configure_environment
 from casescan_common.testing.nodes import NodeProcess, start_node
 from casescan_common.testing.rosnode import RosTestNode
 
-__all__ = ['launch_node', 'pytest_configure', 'ros_domain', 'ros_node']
+__all__ = ['launch_node', 'pytest_configure', 'pytest_terminal_summary', 'pytest_unconfigure',
+           'ros_domain', 'ros_node']
 
 
 def pytest_configure(config: pytest.Config) -> None:
-    """Set the ROS environment of this test process before any test imports rclpy."""
+    """Set the ROS environment of this test process before any test imports rclpy.
+
+    The main process (not an xdist worker) also makes the folder of the end-of-run reports;
+    the workers it starts inherit its name.
+    """
     configure_environment()
+    if not hasattr(config, 'workerinput'):
+        reports.open_reports()
+
+
+def pytest_terminal_summary(terminalreporter: Any, exitstatus: int,
+                            config: pytest.Config) -> None:
+    """Print the reports of the run (main process only)."""
+    if hasattr(config, 'workerinput'):
+        return
+    for text in reports.collected():
+        terminalreporter.write_line('')
+        for line in text.splitlines():
+            terminalreporter.write_line(line)
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    """Remove the reports folder (main process only)."""
+    if not hasattr(config, 'workerinput'):
+        reports.close_reports()
 
 
 @pytest.fixture(scope='session', autouse=True)
