@@ -90,6 +90,8 @@ IMPORT_KEYS = {
     'matplotlib': 'python3-matplotlib', 'yaml': 'python3-yaml', 'pymodbus': 'python3-pymodbus',
     'pytest': 'python3-pytest', 'psutil': 'python3-psutil', 'PIL': 'python3-pil',
     'hypothesis': 'python3-hypothesis',
+    # contourpy comes with matplotlib (a dependency of it on PyPI and in Ubuntu's package)
+    'contourpy': 'python3-matplotlib',
     **{name: name for name in JAZZY_ROS_PACKAGES},
 }
 #: Imports without a rosdep key: the pip distribution that provides them, which the
