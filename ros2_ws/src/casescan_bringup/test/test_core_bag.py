@@ -61,6 +61,15 @@ def test_closed_bag_has_rosbag2_metadata(tmp_path):
     assert topics['scan_plan']['topic_metadata']['type_description_hash'].startswith('RIHS01_')
     assert info['message_count'] == sum(counts.values())
     assert read_counts(tmp_path / 'bag') == {k: v for k, v in counts.items() if v}
+    assert_distro_jazzy(tmp_path / 'bag')
+
+
+def assert_distro_jazzy(bag: Path) -> None:
+    """``ros_distro`` is the ROS distro in metadata.yaml and in the MCAP's metadata record."""
+    info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert info['ros_distro'] == 'jazzy'
+    raw = (bag / 'bag.mcap').read_bytes()
+    assert b'ros_distro: jazzy' in raw and b'ros_distro: rosbags' not in raw
 
 
 def test_unclosed_bag_is_recovered_up_to_the_last_flush(tmp_path):
@@ -87,6 +96,7 @@ def test_unclosed_bag_is_recovered_up_to_the_last_flush(tmp_path):
     assert read_counts(tmp_path / 'bag') == {'io/scanner/trigger': 40}
     assert (tmp_path / 'bag' / 'truncated' / 'bag.mcap.truncated').exists()
     assert ensure_readable(tmp_path / 'bag') is None  # complete now
+    assert_distro_jazzy(tmp_path / 'bag')
 
 
 def test_writer_refuses_bad_configuration(tmp_path):

@@ -56,6 +56,9 @@ _PAPER_CASING = paper_casing(with_features=False)
 _PAPER_SCANNER = paper_scanner()
 TRIGGER_SOURCES = ('io', 'plan')
 
+#: Period of the idle loop (/clock, heartbeat, sim/status while no goal runs), s (wall).
+IDLE_PERIOD = 0.05
+
 #: Parameters that need the world (casing mesh, cell, tracker) to be rebuilt.
 _WORLD_PREFIXES = ('casing.', 'cell.', 'scanner.', 'tracker.')
 
@@ -223,13 +226,15 @@ class ScannerSimNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._hb_sim = -1e9
         self._status_wall = 0.0
-        self.create_timer(0.02, self._idle_tick, callback_group=sub_group)
-        # The robot controller's heartbeat runs on its own (wall clock) while a goal executes,
-        # so a slow simulation batch does not look like a dead controller to the io node's
-        # watchdog; a simulation loop that makes no progress for heartbeat_stall_limit s does.
+        # One thread keeps the cell's clock: idle, it publishes /clock, the heartbeat and
+        # sim/status (no executor timer: waking a MultiThreadedExecutor at 50 Hz cost about
+        # 6 % of a core); while a goal executes it sends the robot controller's heartbeat on
+        # its own (wall clock), so a slow simulation batch does not look like a dead
+        # controller to the io node's watchdog; a simulation loop that makes no progress for
+        # heartbeat_stall_limit s does.
         self._loop_wall = time.monotonic()
-        self._hb_thread = threading.Thread(target=self._heartbeat_worker, daemon=True,
-                                           name='robot_heartbeat')
+        self._hb_thread = threading.Thread(target=self._clock_worker, daemon=True,
+                                           name='cell_clock')
         self._hb_thread.start()
         self._build_sim()
         self._set_outputs(program_running=False, scan_active=False, protective_stop=False,
@@ -459,10 +464,22 @@ class ScannerSimNode(Node):
             self._hb_bit = (not self._hb_bit) if bit is None else bit
             self._publish(self._pub_hb, Bool(data=self._hb_bit))
 
-    def _heartbeat_worker(self) -> None:
-        """Send heartbeats at ``heartbeat_rate`` (wall) while a goal runs and its loop is alive."""
+    def _clock_worker(self) -> None:
+        """Idle ticks (:meth:`_idle_period`); heartbeats at ``heartbeat_rate`` (wall) in a goal."""
         while not self._stop.is_set():
             period = 1.0 / float(self._p('heartbeat_rate'))
+            if not self._busy:
+                self._stop.wait(self._idle_period())
+                if self._stop.is_set():
+                    return
+                try:
+                    self._idle_tick()
+                except Exception as exc:  # noqa: BLE001 - the loop must outlive one bad tick
+                    if self._stop.is_set() or not self.context.ok():
+                        return
+                    self.get_logger().error(f'idle tick failed: {exc!r}',
+                                            throttle_duration_sec=5.0)
+                continue
             self._stop.wait(period / 2.0)
             if not self._busy or self._stop.is_set():
                 continue
@@ -474,8 +491,20 @@ class ScannerSimNode(Node):
                 except Exception:  # noqa: BLE001 - the context may be shutting down
                     return
 
+    def _idle_period(self) -> float:
+        """Wall period of the idle tick, s.
+
+        :data:`IDLE_PERIOD` at ``time_scale`` <= 1 (0 runs the idle clock at real time); a
+        faster idle clock ticks more often (down to 0.01 s), so one tick advances simulated
+        time by at most :data:`IDLE_PERIOD` up to ``time_scale`` 5; never longer than one
+        heartbeat period.
+        """
+        scale = float(self._p('time_scale'))
+        period = IDLE_PERIOD / max(scale, 1.0)
+        return min(max(period, 0.01), IDLE_PERIOD, 1.0 / float(self._p('heartbeat_rate')))
+
     def _idle_tick(self) -> None:
-        """Idle (50 Hz wall): /clock, heartbeat at heartbeat_rate of the clock, sim/status.
+        """Idle: /clock, heartbeat at heartbeat_rate of the clock, sim/status at 10 Hz (wall).
 
         The idle clock runs at ``time_scale`` (real time for 0); the heartbeat follows that
         clock so an io node on ``use_sim_time`` sees it at ``heartbeat_rate``.
@@ -483,9 +512,9 @@ class ScannerSimNode(Node):
         if self._busy:
             return
         now = time.monotonic()
-        # a starved tick advances the idle clock by at most 0.02 s x scale, so the clock
-        # never jumps past the io node's heartbeat watchdog
-        elapsed = min(now - self._clock_wall, 0.02)
+        # a starved tick advances the idle clock by at most two periods x scale, so the
+        # clock never jumps past the io node's heartbeat watchdog
+        elapsed = min(now - self._clock_wall, 2.0 * self._idle_period())
         self._clock_wall = now
         scale = float(self._p('time_scale'))
         self._clock_s += elapsed * (scale if scale > 0 else 1.0)

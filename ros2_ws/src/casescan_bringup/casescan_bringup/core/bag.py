@@ -31,6 +31,8 @@ from ..errors import BagError
 
 #: rosbag2 metadata version written: 8 is the version of ROS 2 Jazzy's rosbag2.
 BAG_VERSION = 8
+#: ``ros_distro`` of the metadata (rosbags writes its own name there; rosbag2 the distro).
+ROS_DISTRO = 'jazzy'
 MCAP_MAGIC = b'\x89MCAP0\r\n'
 _OP_HEADER, _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 1, 2, 3, 4, 5, 6
 
@@ -220,7 +222,33 @@ class BagWriter:
         """Write the MCAP summary, the footer and ``metadata.yaml``; the bag is complete."""
         writer, self._writer = self._writer, None
         if writer is not None:
-            writer.close()
+            close_writer(writer)
+
+
+def close_writer(writer: Writer) -> None:
+    """Close a rosbags writer with ``ros_distro`` :data:`ROS_DISTRO` in the metadata.
+
+    rosbags writes ``ros_distro: rosbags`` into ``metadata.yaml`` and into the metadata
+    record inside the MCAP file; rosbag2 writes the distro it was built for. Both copies are
+    written with :data:`ROS_DISTRO`.
+
+    :param writer: an open rosbags ``Writer``.
+    """
+    storage = writer.storage
+    wrong, right = 'ros_distro: rosbags', f'ros_distro: {ROS_DISTRO}'
+    if storage is not None:
+        close_storage = storage.close
+
+        def close_with_distro(version: int, metadata: str) -> None:
+            close_storage(version, metadata.replace(wrong, right))
+        storage.close = close_with_distro
+    metapath = writer.metapath
+    writer.close()
+    text = metapath.read_text('utf8')
+    if wrong in text:
+        tmp = metapath.with_suffix('.yaml.tmp')
+        tmp.write_text(text.replace(wrong, right), 'utf8')
+        tmp.replace(metapath)
 
 
 # --------------------------------------------------------------------------------------------
@@ -411,7 +439,7 @@ def recover_bag(bag_dir: Path) -> RecoveryResult:
                     continue
                 writer.write(conn, stamp, data)
                 counts[conn.topic] += 1
-        writer.close()
+        close_writer(writer)
         keep = bag_dir / 'truncated'
         keep.mkdir(exist_ok=True)
         for f in files:

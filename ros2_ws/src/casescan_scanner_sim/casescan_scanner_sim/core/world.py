@@ -21,17 +21,24 @@ from pathlib import Path
 from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
-import pybullet
 import trimesh
-from pybullet_utils import bullet_client
 
 from casescan_planner.core import transforms as tf
 
 from casescan_scanner_sim.core.cell import CellLayout
+from casescan_scanner_sim.core.native_output import drop_native_lines
 from casescan_scanner_sim.core.kinematics import OPWKinematics
 from casescan_scanner_sim.core.robot_model import (DEFAULT_SCANNER_MOUNT, JOINT_NAMES,
                                                    URDF_ROBOT_SCANNER, build_urdf, urdf_dir)
 from casescan_scanner_sim.errors import WorldError
+
+#: What PyBullet prints from C into every log: its build time on import (stderr) and
+#: ``argv[0]=`` on every connect (stdout). Dropped at the file-descriptor level.
+PYBULLET_BANNERS = (r'pybullet build time: ', r'argv\[0\]=')
+
+with drop_native_lines(PYBULLET_BANNERS):
+    import pybullet
+    from pybullet_utils import bullet_client
 
 #: Rays per ``rayTestBatch`` call (Bullet's limit is 16,384 and it drops the last ray of a
 #: full batch, so stay well below).
@@ -173,8 +180,9 @@ class SimWorld:
             raise WorldError('casing_mesh must be a non-empty trimesh.Trimesh')
         self.layout = layout
         self.kin = OPWKinematics()
-        self._p: Optional[bullet_client.BulletClient] = \
-            bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+        with drop_native_lines(PYBULLET_BANNERS):
+            self._p: Optional[bullet_client.BulletClient] = \
+                bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
         self._ids: Dict[str, int] = {}
         self._names: Dict[int, str] = {}
         try:
