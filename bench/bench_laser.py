@@ -14,8 +14,14 @@ run, interleaved round by round (best of ``--repeat``), on the very same rays:
   occlusion rays), cast raw on 2 native threads, i.e. the pipeline minus everything else;
 * the full pipeline (cast + incidence + depth band + noise + stereo camera visibility +
   PointCloud2 packing of every frame) on the native backend, per frame, in batches of
-  ``--batch`` and of 60 frames, without the camera test, and the same pipeline on the
-  embreex backend (numpy around embreex, the implementation before the native kernel).
+  ``--batch`` and of 30 frames (the simulator's batch), with the certified stereo test and
+  with the exact per-point test (one Embree occlusion query per camera and point), without
+  the camera test, and the same pipeline on the embreex backend (numpy around embreex).
+
+Then the laser row of issue 17: certified vs per-point, ms/frame, x real time and their
+ratio, the differences between their kept points (must be 0), the certain decisions that a
+validating run finds contradicted by Embree (must be 0), the fraction of camera tests left to
+Embree and the CPU time of the certified test by phase.
 
 Ratios: ``sim/wall`` = simulated time / wall time (goal >= 10); ``vs emb2``/``vs nat2``
 = a line's throughput over the raw embreex / raw native cast on 2 threads (goal >= 0.70);
@@ -52,6 +58,8 @@ from casescan_scanner_sim.core.pointcloud import pack, to_bytes  # noqa: E402
 FRAME_RATE = 60.0
 SPEED = 0.04
 STANDOFF = 0.30
+#: Frames per scan_frames call of the simulator's executor (ExecutorOptions.batch_frames).
+EXECUTOR_BATCH = 30
 
 
 def ring_poses(casing, n_frames: int, z_mid: float = 0.30) -> np.ndarray:
@@ -148,8 +156,8 @@ def measure(ls: LaserScanner, ref: LaserScanner, poses: np.ndarray, n: int, batc
     Embree query the pipeline makes (primary rays and the camera occlusion rays).
     """
     rays = batch_rays(ls, poses, n, batch, seed=1)
-    scene = ref._scene     # embreex
-    nat = ls._native       # the pipeline's own native scene
+    scene = ref.engine.scene     # embreex
+    nat = ls.engine.scene        # the pipeline's own native scene
     nf = len(poses)
 
     def raw1() -> None:
@@ -171,12 +179,12 @@ def measure(ls: LaserScanner, ref: LaserScanner, poses: np.ndarray, n: int, batc
         return run
 
     rec = RecordingScene(scene)
-    ref._scene = rec
+    ref.engine.scene = rec
     rng = np.random.default_rng(1)
     for a in range(0, nf, batch):
         k = len(poses[a:a + batch])
         ref.scan_frames(poses[a:a + batch], n, rng, phases=phases(a, k))
-    ref._scene = scene
+    ref.engine.scene = scene
     camera_calls = [c for c in rec.calls if c[3] == 'OCCLUDED']
 
     def floor() -> None:
@@ -190,16 +198,20 @@ def measure(ls: LaserScanner, ref: LaserScanner, poses: np.ndarray, n: int, batc
             f = ls.scan_frame(T, n, rng, phase=float(phases(a, 1)[0]))
             to_bytes(pack(f.points, f.intensity, f.line))
 
-    def full_batched(scanner: LaserScanner, cameras: bool, k: int = batch
-                     ) -> Callable[[], None]:
+    def full_batched(scanner: LaserScanner, cameras: bool, k: int = batch,
+                     stereo: str = 'certified') -> Callable[[], None]:
         def run() -> None:
             scanner.check_cameras = cameras
+            if scanner.backend == 'native':
+                scanner.stereo_test = stereo
             rng = np.random.default_rng(1)
             for a in range(0, nf, k):
                 kk = len(poses[a:a + k])
                 for f in scanner.scan_frames(poses[a:a + k], n, rng, phases=phases(a, kk)):
                     to_bytes(pack(f.points, f.intensity, f.line))
             scanner.check_cameras = True
+            if scanner.backend == 'native':
+                scanner.stereo_test = 'certified'
         return run
 
     fns = {'raw embreex cast, 1 thread': raw1,
@@ -209,9 +221,11 @@ def measure(ls: LaserScanner, ref: LaserScanner, poses: np.ndarray, n: int, batc
            'embree floor (all rays, 2 thr)': floor}
     if extra:
         fns['scan_frame (per frame) + pack'] = full_single
-    fns[f'scan_frames {batch} + pack'] = full_batched(ls, True)
-    if extra and nf >= 60 and batch != 60:
-        fns['scan_frames 60 + pack'] = full_batched(ls, True, 60)
+    batches = [batch] + ([EXECUTOR_BATCH] if extra and nf >= EXECUTOR_BATCH
+                         and batch != EXECUTOR_BATCH else [])
+    for k in batches:
+        fns[f'scan_frames {k} + pack'] = full_batched(ls, True, k)
+        fns[f'exact per-point, {k} + pack'] = full_batched(ls, True, k, 'per_point')
     fns[f'no camera test, {batch} + pack'] = full_batched(ls, False)
     if extra:
         fns[f'embreex backend, {batch} + pack'] = full_batched(ref, True)
@@ -220,6 +234,40 @@ def measure(ls: LaserScanner, ref: LaserScanner, poses: np.ndarray, n: int, batc
     res['_points_per_frame'] = points / min(batch, nf)
     res['_camera_rays_per_frame'] = sum(len(c[0]) for c in camera_calls) / nf
     return res
+
+
+def certified_counts(ls: LaserScanner, poses: np.ndarray, n: int, batch: int
+                     ) -> Dict[str, float]:
+    """Compare the certified stereo test with the exact per-point test on the same rays.
+
+    :returns: ``differences`` (rays whose outcome differs between the two), ``mismatch``
+        (certain decisions Embree contradicts, from a validating run), the camera tests per
+        frame, the fraction of them left to Embree, and the kept points per frame.
+    """
+    def frames(stereo: str, validate: bool = False):
+        ls.stereo_test = stereo
+        ls.engine.validate = validate
+        ls.engine.reset_totals()
+        rng = np.random.default_rng(1)
+        out = []
+        for a in range(0, len(poses), batch):
+            kk = len(poses[a:a + batch])
+            out += ls.scan_frames(poses[a:a + batch], n, rng, phases=phases(a, kk))
+        return out, ls.camera_stats()
+
+    exact, _ = frames('per_point')
+    cert, st = frames('certified')
+    _, sv = frames('certified', validate=True)
+    ls.stereo_test, ls.engine.validate = 'certified', False
+    diff = sum(int(a.rejects != b.rejects or not np.array_equal(a.points, b.points))
+               for a, b in zip(exact, cert))
+    nf = len(poses)
+    return dict(differences=diff, mismatch=sv['mismatch'], tests=st['tests'] / nf,
+                embree=st['embree'] / max(1, st['tests']), unsure=st['unsure'] / nf,
+                points=sum(len(f) for f in cert) / nf,
+                cpu_cast=st['cpu_cast'] / nf / 1e6, cpu_embree=st['cpu_embree'] / nf / 1e6,
+                **{k: st[k] / nf / 1e6 for k in ('cpu_points', 'cpu_gather', 'cpu_raster',
+                                                 'cpu_classify', 'cpu_test')})
 
 
 def print_main(res: Dict[str, float], n: int) -> None:
@@ -242,7 +290,34 @@ def print_main(res: Dict[str, float], n: int) -> None:
           'through the native kernel on the pipeline\'s own scene (goal >= 0.70); '
           'vs floor = relative to casting raw, on 2 native threads, every Embree query the '
           'pipeline makes (primary + camera rays). The scan lines use the native backend '
-          'except "embreex backend" (the numpy/embreex pipeline).')
+          'with the certified stereo test, "exact per-point" the same backend with one '
+          'Embree occlusion query per camera and point, "embreex backend" the '
+          'numpy/embreex pipeline.')
+
+
+def print_laser_row(res: Dict[str, float], counts: Dict[str, float], batches: List[int]
+                    ) -> None:
+    """Print the laser row of issue 17: certified vs exact per-point test, same run."""
+    frame_s = 1.0 / FRAME_RATE
+    print('\n## issue 17, laser row: 480,000 points/s with the exact stereo-camera visibility '
+          '(goal >= 10x real time, kept points identical to the per-point test)')
+    print(f'{"batch":>5s} {"certified ms":>12s} {"x real":>7s} {"per-point ms":>12s} '
+          f'{"x real":>7s} {"ratio":>6s}')
+    for k in batches:
+        c, e = res[f'scan_frames {k} + pack'], res[f'exact per-point, {k} + pack']
+        print(f'{k:5d} {c * 1e3:12.3f} {frame_s / c:7.2f} {e * 1e3:12.3f} {frame_s / e:7.2f} '
+              f'{e / c:6.2f}')
+    print(f'kept points identical: {counts["differences"] == 0} ({counts["differences"]} '
+          f'differing frames/rejects); certain decisions contradicted by Embree: '
+          f'{counts["mismatch"]}; camera tests {counts["tests"]:.0f}/frame, '
+          f'{100 * counts["embree"]:.3f} % left to Embree '
+          f'({counts["unsure"]:.1f} per frame); {counts["points"]:.0f} points/frame')
+    print('CPU ms/frame of the certified test (batch {}): points {:.3f}, gather {:.3f}, '
+          'raster {:.3f}, classify {:.3f}, per-point tests {:.3f}, Embree left {:.3f}; '
+          'primary cast + filters {:.3f}'.format(
+              batches[-1], counts['cpu_points'], counts['cpu_gather'], counts['cpu_raster'],
+              counts['cpu_classify'], counts['cpu_test'], counts['cpu_embree'],
+              counts['cpu_cast']))
 
 
 def mesh_near(casing, target: int) -> Tuple[object, float]:
@@ -288,7 +363,11 @@ def main() -> None:
     print(f'\n## 480,000 points/s ({n} rays/frame), paper casing with features, '
           f'{len(mesh.faces)} triangles (native scene build {build:.2f} s), cameras on '
           'unless noted')
-    print_main(measure(ls, ref, poses, n, args.batch, pool, args.repeat), n)
+    res = measure(ls, ref, poses, n, args.batch, pool, args.repeat)
+    print_main(res, n)
+    batches = sorted({args.batch} | ({EXECUTOR_BATCH} if args.frames >= EXECUTOR_BATCH
+                                     else set()))
+    print_laser_row(res, certified_counts(ls, poses, n, batches[-1]), batches)
     ref.close()
 
     b = args.batch

@@ -89,13 +89,15 @@ def test_intersect_and_occluded_match_embreex(casing_mesh):
         ns.intersect(origins, dirs)
 
 
-def test_laser_frames_match_the_numpy_path(casing_mesh):
+@pytest.mark.parametrize('stereo_test', ['per_point', 'certified'])
+def test_laser_frames_match_the_numpy_path(casing_mesh, stereo_test):
     casing = paper_casing(with_features=True)
     poses = ring_poses(casing, 6)
     scanner = ScannerModel()
     ref_ls = LaserScanner(casing_mesh, scanner, backend='embreex')
-    nat_ls = LaserScanner(casing_mesh, scanner, backend='native')
+    nat_ls = LaserScanner(casing_mesh, scanner, backend='native', stereo_test=stereo_test)
     assert (ref_ls.backend, nat_ls.backend) == ('embreex', 'native')
+    assert (ref_ls.stereo_test, nat_ls.stereo_test) == ('per_point', stereo_test)
     ref = ref_ls.scan_frames(poses, rng=np.random.default_rng(3), with_normals=True)
     got = nat_ls.scan_frames(poses, rng=np.random.default_rng(3), with_normals=True)
     camera_rejects = 0
@@ -111,7 +113,10 @@ def test_laser_frames_match_the_numpy_path(casing_mesh):
         assert np.abs(a.normals - b.normals).max() < 5e-4
         camera_rejects += a.rejects.camera
     assert camera_rejects > 0            # the casing's features hide points from a camera
-    assert nat_ls.camera_rays == ref_ls.camera_rays
+    if stereo_test == 'per_point':       # the same occlusion queries
+        assert nat_ls.camera_rays == ref_ls.camera_rays
+    else:                                # a few left to Embree
+        assert 0 < nat_ls.camera_rays < 0.01 * ref_ls.camera_rays
 
 
 def test_results_do_not_depend_on_threads(casing_mesh):

@@ -1,16 +1,17 @@
 """Native Embree kernel of the laser model: build, load and call it (ROS-free).
 
 The laser's per-ray work (closest hit, incidence and depth-band filters, range noise,
-stereo-camera occlusion queries) runs in ``native/cs_embree.c``, a small C file linked
-against the Embree 4 library that the ``embreex`` wheel ships, called through
-:mod:`ctypes` (which releases the GIL, so ROS callbacks keep running). Compared with
-driving Embree through ``embreex`` and numpy it removes the per-call Python and numpy
-work, casts on a BVH built with Embree's high build quality and splits every call over
-native threads.
+stereo-camera test) runs in ``native/cs_embree.c``, a C file linked against the Embree 4
+library that the ``embreex`` wheel ships, called through :mod:`ctypes` (which releases
+the GIL, so ROS callbacks keep running). Compared with driving Embree through ``embreex``
+and numpy it removes the per-call Python and numpy work, casts on a BVH built with
+Embree's high build quality and splits every call over native threads. A
+:class:`NativeScene` also builds the accelerator of the certified stereo test (its own
+BVH of the triangles, ``cs_vis_new``; see :mod:`.laser_native`).
 
 **Build.** :func:`library_path` compiles the C file once with the system C compiler
 (``$CC``, else ``cc`` or ``gcc``; ``-O2 -ffp-contract=off``, so the filters round exactly
-like the numpy path) into a cache directory (``$CASESCAN_NATIVE_DIR``, else
+like the numpy/embreex backend) into a cache directory (``$CASESCAN_NATIVE_DIR``, else
 ``$XDG_CACHE_HOME/casescan/native``, else ``~/.cache/casescan/native``) under a name
 that hashes the source, the Embree library and the flags, so an edited source or a
 new wheel rebuilds and concurrent processes never see a half-written file.
@@ -18,7 +19,7 @@ new wheel rebuilds and concurrent processes never see a half-written file.
 
 **Fallback.** :func:`available` says whether the kernel can be used;
 ``CASESCAN_NATIVE=0`` in the environment disables it. The laser model then falls back
-to its numpy/embreex path (same model, slower), see ``LaserScanner(backend=...)``.
+to its numpy/embreex backend (same model, slower), see ``LaserScanner(backend=...)``.
 
 Arrays are float32 in the workpiece frame (m) unless stated.
 """
@@ -40,12 +41,18 @@ import numpy as np
 from casescan_scanner_sim.errors import NativeError
 
 #: ABI version the loader expects from ``cs_abi_version()`` (bump with the C file).
-ABI_VERSION = 2
+ABI_VERSION = 3
 #: Compiler flags; no fast-math and no FMA contraction: float32 results equal numpy's.
 CFLAGS = ('-O2', '-fPIC', '-shared', '-std=c99', '-D_POSIX_C_SOURCE=200809L',
           '-ffp-contract=off', '-fno-fast-math')
 #: Embree build qualities by name (RTCBuildQuality).
 BUILD_QUALITY = {'low': 0, 'medium': 1, 'high': 2}
+#: Names of the statistics of :meth:`NativeScene.scan` (``CS_N_STATS`` = 32 int64 in the C
+#: file, in its order; unnamed slots are spare).
+SCAN_STATS = ('tests', 'visible', 'hidden', 'unsure', 'embree', 'mismatch', 'groups',
+              'gathered', 'pairs', 'slow', 'near', 'ns_cast', 'ns_grid', 'ns_embree',
+              'cpu_points', 'cpu_gather', 'cpu_raster', 'cpu_classify', 'cpu_test', 'pieces',
+              'cpu_cast', 'cpu_embree', 'clear') + ('',) * 9
 
 _SOURCE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
                        'native', 'cs_embree.c')
@@ -67,7 +74,8 @@ class ScanParams(ctypes.Structure):
                 ('standoff_max', ctypes.c_float), ('standoff', ctypes.c_float),
                 ('accuracy', ctypes.c_float), ('surface_eps', ctypes.c_float),
                 ('camera_tfar', ctypes.c_float), ('measure_occluders', ctypes.c_int32),
-                ('check_cameras', ctypes.c_int32)]
+                ('check_cameras', ctypes.c_int32), ('validate', ctypes.c_int32),
+                ('group_spread', ctypes.c_float), ('cell_scale', ctypes.c_float)]
 
 
 def embree_library() -> str:
@@ -156,8 +164,10 @@ def _declare(lib: ctypes.CDLL) -> None:
         'cs_pattern': (_int, [_long, _long, _long, _vp, _vp, _vp, _vp, _vp, _vp, _vp, _vp,
                               ctypes.c_double, ctypes.c_double, _vp, _vp, ctypes.c_float,
                               _vp, _vp, _vp, _vp, _vp, _int]),
-        'cs_scan': (_long, [_vp, ctypes.POINTER(ScanParams), _long, _long, _vp, _vp, _vp,
-                            _vp, _vp, _vp, _vp, _vp, _vp, _vp, _vp, _int]),
+        'cs_vis_new': (_vp, [_vp, _long, _vp, _long]),
+        'cs_vis_release': (None, [_vp]),
+        'cs_scan': (_long, [_vp, _vp, ctypes.POINTER(ScanParams), _long, _long, _vp, _vp, _vp,
+                            _vp, _vp, _vp, _vp, _vp, _vp, _vp, _vp, _vp, _int]),
     }
     for name, (res, args) in sig.items():
         fn = getattr(lib, name)
@@ -227,20 +237,26 @@ class NativeScene:
         ``(F, 3)`` integer faces with indices in ``[0, V)``.
     :param quality: BVH build quality, ``'low'``, ``'medium'`` or ``'high'`` (default:
         slower build, faster rays).
+    :param visibility: also build the accelerator of the certified camera visibility
+        (``ScanParams.check_cameras = 2``; a BVH of its own over all triangles).
     :raises NativeError: when the kernel is unavailable or Embree refuses the meshes.
     """
 
     def __init__(self, meshes: Sequence[Tuple[np.ndarray, np.ndarray]],
-                 quality: str = 'high') -> None:
+                 quality: str = 'high', visibility: bool = True) -> None:
         """Build the scene and its BVH (see the class docstring)."""
         if quality not in BUILD_QUALITY:
             raise NativeError(f'quality must be one of {sorted(BUILD_QUALITY)}, got '
                               f'{quality!r}')
+        meshes = list(meshes)
         self._lib = load()
         self._scene = self._lib.cs_scene_new(_device, BUILD_QUALITY[quality])
         if not self._scene:
             raise NativeError('Embree refused to create a scene')
         self.n_triangles = 0
+        #: statistics of the last :meth:`scan` (see :data:`SCAN_STATS`) and their sums
+        self.stats = np.zeros(len(SCAN_STATS), np.int64)
+        self.totals = np.zeros(len(SCAN_STATS), np.int64)
         for k, (vertices, faces) in enumerate(meshes):
             v = np.ascontiguousarray(vertices, dtype=np.float32)
             f = np.ascontiguousarray(faces, dtype=np.uint32)
@@ -254,6 +270,17 @@ class NativeScene:
         if err:
             self.close()
             raise NativeError(f'Embree scene build failed with error code {err}')
+        self._vis = None
+        if visibility:
+            tv = np.concatenate([np.asarray(v, np.float32)[np.asarray(f, np.intp)].reshape(-1, 9)
+                                 for v, f in meshes])
+            goff = np.cumsum([0] + [len(f) for _, f in meshes[:-1]]).astype(np.int32)
+            self._vis = self._lib.cs_vis_new(np.ascontiguousarray(tv).ctypes.data, len(tv),
+                                             goff.ctypes.data, len(goff))
+            if not self._vis:
+                self.close()
+                raise NativeError(f'out of memory building the visibility accelerator of '
+                                  f'{len(tv)} triangles')
 
     def _check(self) -> None:
         if not self._scene:
@@ -364,7 +391,9 @@ class NativeScene:
              ) -> Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
         """Cast and filter the primary rays of ``K`` frames (the laser's inner loop).
 
-        :param params: filter parameters.
+        :param params: filter parameters (``check_cameras`` 0: no stereo test, 1: one
+            occlusion query per camera and point, 2: the certified test, which needs the
+            scene built with ``visibility=True``).
         :param directions: ``(N, 3)`` unit ray directions (workpiece frame).
         :param origins: ``(K, 3)`` scanner origin of each frame.
         :param frame: ``(N,)`` int32 frame of each ray.
@@ -374,7 +403,11 @@ class NativeScene:
         :param cameras: ``(2, K, 3)`` camera centres per frame.
         :returns: ``(N,)`` int8 outcome codes (5 = kept), ``(N, 3)`` noisy points,
             ``(N,)`` intensity, ``(N, 3)`` unit normals facing the scanner (the last three
-            valid where the code is 5) and the number of camera occlusion queries made.
+            valid where the code is 5) and the number of camera occlusion queries made;
+            :attr:`stats` holds the call's statistics (:data:`SCAN_STATS`), :attr:`totals`
+            their sums.
+        :raises NativeError: on bad sizes, out of memory, or the certified test without
+            the accelerator.
         """
         self._check()
         n = int(np.shape(directions)[0])
@@ -390,20 +423,30 @@ class NativeScene:
             raise NativeError(f'frame must be ({n},), got {fr.shape}')
         if n and (fr.min() < 0 or fr.max() >= k):
             raise NativeError(f'frame indices must lie in [0, {k})')
+        if params.check_cameras == 2 and not self._vis:
+            raise NativeError('certified camera visibility needs the scene built with '
+                              'visibility=True')
         code = np.empty(n, np.int8)
         pts = np.empty((n, 3), np.float32)
         inten = np.empty(n, np.float32)
         nrm = np.empty((n, 3), np.float32)
-        rays = self._lib.cs_scan(self._scene, ctypes.byref(params), n, k, d.ctypes.data,
-                                 o.ctypes.data, fr.ctypes.data, tm.ctypes.data, z.ctypes.data,
-                                 _ptr(e), cams.ctypes.data, code.ctypes.data, pts.ctypes.data,
-                                 inten.ctypes.data, nrm.ctypes.data, int(n_threads))
+        rays = self._lib.cs_scan(self._scene, self._vis, ctypes.byref(params), n, k,
+                                 d.ctypes.data, o.ctypes.data, fr.ctypes.data, tm.ctypes.data,
+                                 z.ctypes.data, _ptr(e), cams.ctypes.data, code.ctypes.data,
+                                 pts.ctypes.data, inten.ctypes.data, nrm.ctypes.data,
+                                 self.stats.ctypes.data, int(n_threads))
+        if rays == -2:
+            raise NativeError(f'native scan of {n} rays ran out of memory')
         if rays < 0:
             raise NativeError('native scan failed (bad sizes)')
+        self.totals += self.stats
         return code, pts, inten, nrm, int(rays)
 
     def close(self) -> None:
-        """Release the Embree scene (idempotent)."""
+        """Release the Embree scene and the visibility accelerator (idempotent)."""
+        if getattr(self, '_vis', None):
+            self._lib.cs_vis_release(self._vis)
+            self._vis = None
         if getattr(self, '_scene', None):
             self._lib.cs_scene_release(self._scene)
             self._scene = None
