@@ -6,6 +6,7 @@ reference), independent of the thread count, and fail with clear errors.
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,12 +15,13 @@ from embreex import rtcore_scene
 from embreex.mesh_construction import TriangleMesh
 
 from casescan_planner.core.casing import paper_casing
-from casescan_planner.core.kinds import SCAN
-from casescan_planner.core.plan import paper_options, plan_scan
 from casescan_planner.core.scanner import ScannerModel
 from casescan_scanner_sim.core import native
 from casescan_scanner_sim.core.laser import LaserScanner
 from casescan_scanner_sim.errors import LaserError, NativeError, SimError
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from laser_helpers import ring_poses  # noqa: E402
 
 PKG_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -28,16 +30,6 @@ PKG_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 def casing_mesh():
     """The paper casing with pockets, ribs and bosses, 1 cm mesh (about 50k faces)."""
     return paper_casing(with_features=True).mesh(0.01)
-
-
-def ring_poses(casing, n):
-    """The first ``n`` scan poses of the paper plan's first ring (workpiece frame)."""
-    plan = plan_scan(casing, ScannerModel(), paper_options(4))
-    sel = np.flatnonzero((plan.ring_index == 0) & (plan.kinds == SCAN))[:n]
-    poses = np.tile(np.eye(4), (len(sel), 1, 1))
-    poses[:, :3, :3] = plan.rotations[sel]
-    poses[:, :3, 3] = plan.positions[sel]
-    return poses
 
 
 def run_python(code: str, **env) -> subprocess.CompletedProcess:

@@ -10,28 +10,21 @@ views, long and degenerate triangles, and every grid size (points on cell edges)
 decisions Embree contradicts: that count must be zero.
 """
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 import trimesh
 
 from casescan_planner.core.casing import paper_casing
-from casescan_planner.core.kinds import SCAN
-from casescan_planner.core.plan import paper_options, plan_scan
 from casescan_planner.core.scanner import ScannerModel
 from casescan_scanner_sim.core.laser import LaserScanner
 from casescan_scanner_sim.core.laser_backend import backend_types, LaserBackend
 from casescan_scanner_sim.errors import LaserError
 
-
-def ring_poses(casing, n):
-    """The first ``n`` scan poses of the paper plan's first ring (workpiece frame)."""
-    plan = plan_scan(casing, ScannerModel(), paper_options(4))
-    sel = np.flatnonzero((plan.ring_index == 0) & (plan.kinds == SCAN))[:n]
-    poses = np.tile(np.eye(4), (len(sel), 1, 1))
-    poses[:, :3, :3] = plan.rotations[sel]
-    poses[:, :3, 3] = plan.positions[sel]
-    return poses
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from laser_helpers import ring_poses  # noqa: E402
 
 
 def run(ls, poses, method, seed=5, validate=False, batch=None):
