@@ -1,1 +1,1 @@
-"""casescan_bringup: see the package README section in the repository README."""
+"""casescan_bringup: launch, config, session runner, recorder, report (docs/session.md)."""

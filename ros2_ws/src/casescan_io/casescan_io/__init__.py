@@ -1,1 +1,1 @@
-"""casescan_io: see the package README section in the repository README."""
+"""casescan_io: the I/O module model and node (docs/io.md, docs/parameters/io_node.md)."""

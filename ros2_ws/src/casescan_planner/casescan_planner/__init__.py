@@ -1,1 +1,1 @@
-"""casescan_planner: see the package README section in the repository README."""
+"""casescan_planner: the ring model, casings, planner node and export (docs/planning.md)."""

@@ -1,1 +1,1 @@
-"""casescan_scanner_sim: see the package README section in the repository README."""
+"""casescan_scanner_sim: the simulated cell and its node (docs/simulation.md, docs/parameters/)."""
