@@ -129,8 +129,8 @@ def scanner_on(surface, occluders=(), **kw):
 
 
 @pytest.mark.parametrize('name', ['thin plates', 'single-sided sheets', 'just above',
-                                  'next to the cameras', 'steps and ribs', 'grazing',
-                                  'wavy', 'long and degenerate'])
+                                  'next to the cameras', 'steps and ribs', 'flipped faces',
+                                  'grazing', 'wavy', 'long and degenerate'])
 def test_adversarial_scenes(name):
     surf, _ = plane_scene()
     occ = []
@@ -160,6 +160,15 @@ def test_adversarial_scenes(name):
         surf = trimesh.util.concatenate(
             [surf] + [slab((x, 0.0, 0.002), (0.003, 0.4, 0.004)) for x in (-0.06, 0.0, 0.05)]
             + [slab((-0.03, 0.09, 0.001), (0.3, 0.05, 0.002))])
+    elif name == 'flipped faces':
+        # the ribs of 'steps and ribs' with every other face wound the other way: the
+        # measured side of a triangle is not the side its normal points to
+        ribbed = trimesh.util.concatenate(
+            [surf] + [slab((x, 0.0, 0.002), (0.003, 0.4, 0.004)) for x in (-0.06, 0.0, 0.05)]
+            + [slab((-0.03, 0.09, 0.001), (0.3, 0.05, 0.002))])
+        f = np.array(ribbed.faces)
+        f[::2] = f[::2, ::-1]
+        surf = trimesh.Trimesh(ribbed.vertices, f, process=False)
     elif name == 'grazing':
         # the surface seen at about 70 deg: camera rays graze the ribs' tops and the plane
         surf = trimesh.util.concatenate(

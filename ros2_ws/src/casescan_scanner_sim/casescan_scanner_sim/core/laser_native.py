@@ -41,7 +41,7 @@ from casescan_scanner_sim.core.raycast import SEGMENT_TFAR
 from casescan_scanner_sim.errors import NativeError
 
 #: Largest camera travel within a frame group of the certified test, m.
-GROUP_SPREAD = 0.004
+GROUP_SPREAD = 0.008
 #: Grid cell of the certified test, in median triangle edges at the nearest point.
 CELL_SCALE = 1.0
 #: Batches of fewer frames use the per-point test (same points): the certified test's

@@ -914,6 +914,63 @@ static inline int vis_cheap(const VisCheap *k, float u, float v, float z, const 
     return 1;
 }
 
+/* The view of a group: the cameras' mean c0, their spread rho, the view axes, the nearest
+ * point's depth and the largest image coordinate of the points. */
+typedef struct {
+    double c0[3], x0[3], y0[3], z0[3];
+    double rho, zmin, um;
+} VisView;
+
+#define VIS_NOT_READY 99
+
+/* Fill the cheap-test constants of piece k (image edge lines, depth, parallax, margins,
+ * plane) the first time a point needs them. */
+static void vis_fill(VisCheap *k, const VisPiece *pc, const VisView *w) {
+    double pu[3], pv[3], zmin = INFINITY;
+    double ulo = INFINITY, uhi = -INFINITY, vlo = INFINITY, vhi = -INFINITY;
+    for (int a = 0; a < 3; a++) {
+        double d[3];
+        for (int c = 0; c < 3; c++) d[c] = (double)pc->v[3 * a + c] - w->c0[c];
+        double z = d[0] * w->z0[0] + d[1] * w->z0[1] + d[2] * w->z0[2];
+        if (z < zmin) zmin = z;
+        pu[a] = (d[0] * w->x0[0] + d[1] * w->x0[1] + d[2] * w->x0[2]) / z;
+        pv[a] = (d[0] * w->y0[0] + d[1] * w->y0[1] + d[2] * w->y0[2]) / z;
+        if (pu[a] < ulo) ulo = pu[a];
+        if (pu[a] > uhi) uhi = pu[a];
+        if (pv[a] < vlo) vlo = pv[a];
+        if (pv[a] > vhi) vhi = pv[a];
+    }
+    k->side = vis_side_piece(pc, w->c0, w->rho);
+    /* image test: a point at depth zp sees the crossing within (zp - zmin) kpar of its
+     * own image (1 / (zp - rho) <= 1 / (Zmin - rho)); eta: Embree's float32 error and
+     * the float32 rounding of this test */
+    k->zmin = (float)zmin;
+    k->kpar = (float)(1.02 * w->rho * (1.0 + w->um) / ((w->zmin - w->rho) * zmin) + 1e-12);
+    k->eta = (float)(4.0 * (VIS_M0 + (double)pc->medge) / zmin + 2e-6);
+    /* plane test: FREE when the start lies on the camera's side by the margin */
+    float sgn = k->side < 0 ? -1.0f : 1.0f;
+    for (int c = 0; c < 3; c++) k->n[c] = sgn * pc->n[c];
+    k->d = sgn * pc->d;
+    k->lim = k->side != 0 ? pc->mplane : INFINITY;
+    double ar = (pu[1] - pu[0]) * (pv[2] - pv[0]) - (pu[2] - pu[0]) * (pv[1] - pv[0]);
+    double sc = (uhi - ulo) + (vhi - vlo);
+    if (fabs(ar) > 1e-9 * sc * sc) {
+        double sg = ar > 0.0 ? 1.0 : -1.0;
+        for (int a = 0; a < 3; a++) {
+            int l = (a + 1) % 3;
+            double du = pu[l] - pu[a], dv = pv[l] - pv[a];
+            double il = sg / sqrt(du * du + dv * dv);
+            double ea = -dv * il, eb = du * il;
+            k->e[3 * a] = (float)ea;
+            k->e[3 * a + 1] = (float)eb;
+            k->e[3 * a + 2] = (float)(-(ea * pu[a] + eb * pv[a]));
+        }
+    } else {
+        for (int a = 0; a < 9; a++) k->e[a] = 0.0f;   /* thin image: no image test */
+        k->e[2] = k->e[5] = k->e[8] = INFINITY;
+    }
+}
+
 /* Test the m rays ids[] of frames [f0, f1) against camera cam (steps 1-4 of the section
  * comment); res[ray] = 1 visible, 0 hidden, 2 uncertain. Returns 0, or -1 when out of
  * memory. */
@@ -1000,6 +1057,14 @@ static int vis_group(const VisShared *g, int cam, const int32_t *ids, long m, lo
     double umax = fabs(U0) > fabs(U1) ? fabs(U0) : fabs(U1);
     double vmax = fabs(V0) > fabs(V1) ? fabs(V0) : fabs(V1);
     double um = umax > vmax ? umax : vmax;
+    VisView view;
+    memcpy(view.c0, c0, sizeof c0);
+    memcpy(view.x0, x0, sizeof x0);
+    memcpy(view.y0, y0, sizeof y0);
+    memcpy(view.z0, z0, sizeof z0);
+    view.rho = rho;
+    view.zmin = Zmin;
+    view.um = um;
     /* grid over the points' image: cells of cell_scale x the median edge at the nearest
      * point's depth; cell of each point and the deepest point of each cell */
     double h = g->cell_scale * A->edge / Zmin;
@@ -1148,11 +1213,7 @@ static int vis_group(const VisShared *g, int cam, const int32_t *ids, long m, lo
         VisCheap *k = &ch[n_proj];
         k->piece = tris[q];
         k->tri = pc->tri;
-        k->side = vis_side_piece(pc, c0, rho);
-        /* image test: a point at depth zp sees the crossing within (zp - zmin) kpar of its
-         * own image (1 / (zp - rho) <= 1 / (Zmin - rho)); eta: Embree's float32 error
-         * and the float32 rounding of this test */
-        k->zmin = (float)zmin;
+        k->side = VIS_NOT_READY;          /* the rest when a point needs it (vis_fill) */
         VisCls *K = &cls[n_proj];
         memcpy(K->v, pc->v, sizeof K->v);
         memcpy(K->n, pc->n, sizeof K->n);
@@ -1162,30 +1223,6 @@ static int vis_group(const VisShared *g, int cam, const int32_t *ids, long m, lo
         K->mplane = pc->mplane;
         K->tri = pc->tri;
         K->l = mark[2 * (long)pc->tri] == stamp ? mark[2 * (long)pc->tri + 1] : -1;
-        k->kpar = (float)(1.02 * rho * (1.0 + um) / ((Zmin - rho) * zmin) + 1e-12);
-        k->eta = (float)(4.0 * (VIS_M0 + (double)pc->medge) / zmin + 2e-6);
-        /* plane test: FREE when the start lies on the camera's side by the margin */
-        float sgn = k->side < 0 ? -1.0f : 1.0f;
-        for (int c = 0; c < 3; c++) k->n[c] = sgn * pc->n[c];
-        k->d = sgn * pc->d;
-        k->lim = k->side != 0 ? pc->mplane : INFINITY;
-        double ar = (pu[1] - pu[0]) * (pv[2] - pv[0]) - (pu[2] - pu[0]) * (pv[1] - pv[0]);
-        double sc = (uhi - ulo) + (vhi - vlo);
-        if (fabs(ar) > 1e-9 * sc * sc) {
-            double sg = ar > 0.0 ? 1.0 : -1.0;
-            for (int a = 0; a < 3; a++) {
-                int l = (a + 1) % 3;
-                double du = pu[l] - pu[a], dv = pv[l] - pv[a];
-                double il = sg / sqrt(du * du + dv * dv);
-                double ea = -dv * il, eb = du * il;
-                k->e[3 * a] = (float)ea;
-                k->e[3 * a + 1] = (float)eb;
-                k->e[3 * a + 2] = (float)(-(ea * pu[a] + eb * pv[a]));
-            }
-        } else {
-            for (int a = 0; a < 9; a++) k->e[a] = 0.0f;   /* thin image: no image test */
-            k->e[2] = k->e[5] = k->e[8] = INFINITY;
-        }
         K->box[0] = (float)(ulo - eu) - 1e-6f;
         K->box[1] = (float)(uhi + eu) + 1e-6f;
         K->box[2] = (float)(vlo - ev) - 1e-6f;
@@ -1278,8 +1315,15 @@ static int vis_group(const VisShared *g, int cam, const int32_t *ids, long m, lo
             if (P->l < 0) continue;
             long l = P->l;
             seen[l] = 1;
-            /* float32 planes: their evaluation is within 1e-6 m (in the margins) */
-            float floor_h = (float)lift - P->mplane - 2e-6f;
+            /* the rays of P's points start on the cameras' side of its plane (the face
+             * test): orient the heights that way; when a camera of the group may lie near
+             * the plane, every piece in front is dangerous. float32 planes: their
+             * evaluation is within 1e-6 m (in the margins) */
+            double fc = (double)P->n[0] * c0[0] + (double)P->n[1] * c0[1]
+                        + (double)P->n[2] * c0[2] - (double)P->d;
+            double lc = rho + (double)P->mplane + 1e-6;
+            float sg = fc > lc ? 1.0f : (fc < -lc ? -1.0f : 0.0f);
+            float floor_h = sg != 0.0f ? (float)lift - P->mplane - 2e-6f : -INFINITY;
             float zfar = P->zmax + (float)lift + 2e-6f;
             for (long b2 = 0; b2 < nt; b2++) {
                 const VisCls *U = inl ? &loc[b2] : &cls[tlist[t0 + b2]];
@@ -1288,9 +1332,12 @@ static int vis_group(const VisShared *g, int cam, const int32_t *ids, long m, lo
                     || U->box[3] < P->box[2])
                     continue;              /* behind, or their images apart */
                 float lim = floor_h - U->mplane;
-                if (P->n[0] * U->v[0] + P->n[1] * U->v[1] + P->n[2] * U->v[2] - P->d < lim
-                    && P->n[0] * U->v[3] + P->n[1] * U->v[4] + P->n[2] * U->v[5] - P->d < lim
-                    && P->n[0] * U->v[6] + P->n[1] * U->v[7] + P->n[2] * U->v[8] - P->d < lim)
+                if (sg * (P->n[0] * U->v[0] + P->n[1] * U->v[1] + P->n[2] * U->v[2] - P->d)
+                        < lim
+                    && sg * (P->n[0] * U->v[3] + P->n[1] * U->v[4] + P->n[2] * U->v[5] - P->d)
+                        < lim
+                    && sg * (P->n[0] * U->v[6] + P->n[1] * U->v[7] + P->n[2] * U->v[8] - P->d)
+                        < lim)
                     continue;              /* below the rays */
                 int32_t *dp = buf_get(&s->b[B_DANGER], (size_t)(n_danger + 1) * 2
                                                         * sizeof(int32_t));
@@ -1310,6 +1357,24 @@ static int vis_group(const VisShared *g, int cam, const int32_t *ids, long m, lo
         for (long k = 0; k < n_danger; k++) dlist[dstart[dp[2 * k]]++] = dp[2 * k + 1];
         for (long l = n_mark; l > 0; l--) dstart[l] = dstart[l - 1];
         dstart[0] = 0;
+        /* each list once per piece (a piece shares several cells with a triangle) */
+        long o = 0;
+        for (long l = 0; l < n_mark; l++) {
+            long a = dstart[l], b = dstart[l + 1];
+            for (long i = a + 1; i < b; i++) {       /* insertion sort: short lists */
+                int32_t x = dlist[i];
+                long j = i;
+                while (j > a && dlist[j - 1] > x) {
+                    dlist[j] = dlist[j - 1];
+                    j--;
+                }
+                dlist[j] = x;
+            }
+            dstart[l] = (int32_t)o;
+            for (long i = a; i < b; i++)
+                if (i == a || dlist[i] != dlist[i - 1]) dlist[o++] = dlist[i];
+        }
+        dstart[n_mark] = (int32_t)o;
     }
     VIS_TICK(3);
     /* every point: visible on a clear triangle, else against its triangle's dangerous
@@ -1332,7 +1397,8 @@ static int vis_group(const VisShared *g, int cam, const int32_t *ids, long m, lo
         const float *x = g->st + 3 * i;
         int state = VS_FREE;
         for (long k = dstart[l]; k < dstart[l + 1]; k++) {
-            const VisCheap *K = &ch[dlist[k]];
+            VisCheap *K = &ch[dlist[k]];
+            if (K->side == VIS_NOT_READY) vis_fill(K, &A->piece[K->piece], &view);
             tests++;
             if (!vis_cheap(K, u, v, z, x)) continue;
             int r3 = vis_exact(g, cam, i, K, &slow);
