@@ -39,7 +39,7 @@ def main() -> int:
         100), 5.0))
     # A featured paper-size casing meshed to about 500k triangles.
     big = ConeCasing(0.425, 0.60, math.atan(1 / 8), 0.004, features=casing.features)
-    mesh = big.mesh(spacing=0.00305)
+    mesh = big.mesh(spacing=0.00296)  # 498,320 faces (core/cone_mesh.py)
     with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, 'casing.stl')
         mesh.export(path)
