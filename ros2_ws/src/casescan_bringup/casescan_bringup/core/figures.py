@@ -144,19 +144,31 @@ def thickness_figure(path: Path, tmap: ThicknessMap) -> Path:
 def deviation_figure(path: Path, tmap: ThicknessMap) -> Path:
     """Thickness deviation from the design (measured - design), µm, diverging colours.
 
+    Cells across a feature edge (a step of the design thickness inside the cell, left out of
+    the report's off-edge statistics) are drawn dark grey, cells without data light grey;
+    the colour scale is the 99th percentile of the other cells.
+
     :returns: ``path``.
     """
+    from matplotlib.colors import ListedColormap
+    from matplotlib.patches import Patch
     fig, ax = plt.subplots(figsize=(11, 4), dpi=DPI)
-    dev = tmap.deviation * 1e6
+    edge = np.asarray(tmap.edge, dtype=bool) & np.isfinite(tmap.deviation)
+    dev = np.where(edge, np.nan, tmap.deviation * 1e6)
     finite = dev[np.isfinite(dev)]
     limit = float(np.percentile(np.abs(finite), 99)) if len(finite) else 1.0
     limit = limit if limit > 0 else 1.0
     cmap = plt.get_cmap('RdBu_r').with_extremes(bad='0.85')
+    extent = _extent(tmap.theta_edges, tmap.z_edges)
     im = ax.imshow(np.ma.masked_invalid(dev), origin='lower', aspect='auto', cmap=cmap,
-                   vmin=-limit, vmax=limit, extent=_extent(tmap.theta_edges, tmap.z_edges),
-                   interpolation='nearest')
+                   vmin=-limit, vmax=limit, extent=extent, interpolation='nearest')
+    ax.imshow(np.ma.masked_where(~edge, np.ones(edge.shape)), origin='lower', aspect='auto',
+              cmap=ListedColormap(['0.35']), extent=extent, interpolation='nearest')
     fig.colorbar(im, ax=ax, label='thickness deviation [µm]')
-    ax.set_title('Wall thickness deviation from the design (measured - design)')
+    ax.legend(handles=[Patch(color='0.35', label='feature edge in the cell'),
+                       Patch(color='0.85', label='no data')], loc='lower right',
+              bbox_to_anchor=(1.0, 1.0), ncol=2, fontsize=7, frameon=False)
+    ax.set_title('Wall thickness deviation from the design (measured - design)', loc='left')
     ax.set_xlabel('azimuth θ [deg]')
     ax.set_ylabel('height z [m]')
     fig.tight_layout()
