@@ -60,7 +60,7 @@ def assert_same_points(ls, poses, min_camera_rejects=1, **kw):
 def paper_scanner():
     """Native scanner on the paper casing with features (1 cm mesh)."""
     ls = LaserScanner(paper_casing(with_features=True).mesh(0.01), ScannerModel(),
-                      backend='native')
+                      backend='native', stereo_test='certified')
     assert ls.stereo_test == 'certified'
     return ls
 
@@ -125,7 +125,7 @@ def sheet(corners):
 
 def scanner_on(surface, occluders=(), **kw):
     return LaserScanner(surface, ScannerModel(), occluders=list(occluders),
-                        backend='native', **kw)
+                        backend='native', stereo_test='certified', **kw)
 
 
 @pytest.mark.parametrize('name', ['thin plates', 'single-sided sheets', 'just above',

@@ -40,9 +40,9 @@ turns that into ray casting:
   the best standoff, Lambertian with an inverse-square fall-off elsewhere.
 
 The per-ray work of a batch of frames is done by a backend (:mod:`.laser_backend`):
-:class:`~.laser_native.NativeBackend` (the C kernel, with the certified stereo test that
-needs no ray query for most points) or :class:`~.laser_embreex.EmbreexBackend` (numpy around
-embreex: the fallback and the reference). Both keep the same points on the same rays;
+:class:`~.laser_native.NativeBackend` (the C kernel; optionally with the certified stereo
+test that needs no ray query for most points) or :class:`~.laser_embreex.EmbreexBackend`
+(numpy around embreex: the fallback and the reference). Both keep the same points on the same rays;
 results do not depend on the number of threads. Camera rays run from the point (offset
 :data:`~.visibility.SURFACE_EPS` off the surface along its normal) to the camera centre
 along the unnormalised segment, so ``tfar`` just below 1 stops them at the camera. The raw
@@ -195,10 +195,10 @@ class LaserScanner:
         (:class:`~.laser_embreex.EmbreexBackend`); ``'auto'`` (default) the native kernel
         when it can be built here, else ``embreex``. Both apply the same model with the
         same float32 arithmetic; :attr:`backend` tells which one is used.
-    :param stereo_test: ``'certified'`` (default; native backend only) or ``'per_point'``
-        (one occlusion query per camera and point; what the embreex backend always does):
-        see :mod:`.laser_native`. Both keep the same points; :attr:`stereo_test` tells
-        which one is used and may be set.
+    :param stereo_test: ``'per_point'`` (default: one occlusion query per camera and point;
+        what the embreex backend always does) or ``'certified'`` (native backend only: most
+        camera rays decided without a query, see :mod:`.laser_native`). Both keep the same
+        points; :attr:`stereo_test` tells which one is used and may be set.
     :raises LaserError: on a bad mesh, scanner model or parameter, or
         ``backend='native'`` when the native kernel is unavailable.
     """
@@ -210,7 +210,7 @@ class LaserScanner:
                  camera_axis: str = CAMERA_AXIS, check_cameras: bool = True,
                  measure_occluders: bool = False,
                  n_threads: Optional[int] = None, backend: str = 'auto',
-                 stereo_test: str = 'certified') -> None:
+                 stereo_test: str = 'per_point') -> None:
         """Validate the parameters and build the Embree scene (see the class docstring)."""
         self.standoff = _scanner_param(scanner, 'standoff')
         self.standoff_min = _scanner_param(scanner, 'standoff_min')

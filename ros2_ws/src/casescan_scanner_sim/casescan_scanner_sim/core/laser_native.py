@@ -4,9 +4,10 @@ Implements :class:`~.laser_backend.LaserBackend` on ``native/cs_embree.c``: Embr
 directly (high-quality BVH, native threads, the GIL released), the primary rays sampled on
 the laser lines in C, the filters in the float32 arithmetic of the numpy/embreex backend.
 
-**Stereo test.** ``stereo_test='per_point'`` makes one Embree occlusion query per camera
-and point, as the embreex backend. ``'certified'`` (the default) decides the camera rays
-of a group of consecutive frames together, with the same answers:
+**Stereo test.** ``stereo_test='per_point'`` (the default) makes one Embree occlusion query
+per camera and point, as the embreex backend. ``'certified'`` decides the camera rays of a
+group of consecutive frames together, with the same answers (it is not faster on the paper
+casing's mesh on this machine: see the laser row of ``bench_laser.py``):
 
 1. the camera rays of a frame group (cameras within ``group_spread`` of each other) are
    projected from the cameras' mean position into a grid over their image; the triangles
@@ -63,7 +64,7 @@ class NativeBackend:
     name: ClassVar[str] = 'native'
 
     def __init__(self, arrays: Sequence[Tuple[np.ndarray, np.ndarray]], model: LaserModel,
-                 n_threads: int, stereo_test: str = 'certified') -> None:
+                 n_threads: int, stereo_test: str = 'per_point') -> None:
         """Build the native scene and the accelerator of the certified stereo test."""
         if stereo_test not in STEREO_TESTS:
             raise NativeError(f'stereo_test must be one of {STEREO_TESTS}, got '
