@@ -72,7 +72,7 @@ class NativeBackend:
         self.model = model
         self.n_threads = int(n_threads)
         #: the native scene (:class:`~.native.NativeScene`)
-        self.scene = native.NativeScene(arrays)
+        self.scene = native.NativeScene(arrays, visibility=stereo_test == 'certified')
         self.camera_rays = 0
         self.stereo_test = stereo_test
         #: certified test: also query Embree for every point and count contradictions
@@ -130,8 +130,10 @@ class NativeBackend:
              with_normals: bool) -> BatchHits:
         """Cast and filter the batch in the kernel (``cs_scan``)."""
         p = self._params
-        certified = self.stereo_test == 'certified' and (
+        certified = check_cameras and self.stereo_test == 'certified' and (
             self.validate or len(rays.counts) >= MIN_CERTIFIED_FRAMES)
+        if certified:
+            self.scene.build_visibility()     # once, the first time it is needed
         p.check_cameras = 0 if not check_cameras else (2 if certified else 1)
         p.measure_occluders = int(measure_occluders)
         p.validate = int(self.validate)

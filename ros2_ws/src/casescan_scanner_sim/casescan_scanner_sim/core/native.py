@@ -238,12 +238,13 @@ class NativeScene:
     :param quality: BVH build quality, ``'low'``, ``'medium'`` or ``'high'`` (default:
         slower build, faster rays).
     :param visibility: also build the accelerator of the certified camera visibility
-        (``ScanParams.check_cameras = 2``; a BVH of its own over all triangles).
+        now (``ScanParams.check_cameras = 2``; a BVH of its own over all triangles, about
+        200 bytes per triangle); else :meth:`build_visibility` builds it when needed.
     :raises NativeError: when the kernel is unavailable or Embree refuses the meshes.
     """
 
     def __init__(self, meshes: Sequence[Tuple[np.ndarray, np.ndarray]],
-                 quality: str = 'high', visibility: bool = True) -> None:
+                 quality: str = 'high', visibility: bool = False) -> None:
         """Build the scene and its BVH (see the class docstring)."""
         if quality not in BUILD_QUALITY:
             raise NativeError(f'quality must be one of {sorted(BUILD_QUALITY)}, got '
@@ -271,16 +272,29 @@ class NativeScene:
             self.close()
             raise NativeError(f'Embree scene build failed with error code {err}')
         self._vis = None
+        self._meshes = meshes
         if visibility:
-            tv = np.concatenate([np.asarray(v, np.float32)[np.asarray(f, np.intp)].reshape(-1, 9)
-                                 for v, f in meshes])
-            goff = np.cumsum([0] + [len(f) for _, f in meshes[:-1]]).astype(np.int32)
-            self._vis = self._lib.cs_vis_new(np.ascontiguousarray(tv).ctypes.data, len(tv),
-                                             goff.ctypes.data, len(goff))
-            if not self._vis:
-                self.close()
-                raise NativeError(f'out of memory building the visibility accelerator of '
-                                  f'{len(tv)} triangles')
+            self.build_visibility()
+
+    def build_visibility(self) -> None:
+        """Build the accelerator of the certified stereo test (once).
+
+        :meth:`scan` with ``check_cameras = 2`` needs it.
+
+        :raises NativeError: when out of memory.
+        """
+        self._check()
+        if self._vis:
+            return
+        meshes = self._meshes
+        tv = np.concatenate([np.asarray(v, np.float32)[np.asarray(f, np.intp)].reshape(-1, 9)
+                             for v, f in meshes])
+        goff = np.cumsum([0] + [len(f) for _, f in meshes[:-1]]).astype(np.int32)
+        self._vis = self._lib.cs_vis_new(np.ascontiguousarray(tv).ctypes.data, len(tv),
+                                         goff.ctypes.data, len(goff))
+        if not self._vis:
+            raise NativeError(f'out of memory building the visibility accelerator of '
+                              f'{len(tv)} triangles')
 
     def _check(self) -> None:
         if not self._scene:
@@ -424,8 +438,8 @@ class NativeScene:
         if n and (fr.min() < 0 or fr.max() >= k):
             raise NativeError(f'frame indices must lie in [0, {k})')
         if params.check_cameras == 2 and not self._vis:
-            raise NativeError('certified camera visibility needs the scene built with '
-                              'visibility=True')
+            raise NativeError('certified camera visibility needs the accelerator: call '
+                              'build_visibility() first')
         code = np.empty(n, np.int8)
         pts = np.empty((n, 3), np.float32)
         inten = np.empty(n, np.float32)
