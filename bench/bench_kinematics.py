@@ -13,7 +13,7 @@ from casescan_planner.core import transforms as tf
 from casescan_planner.core.casing import paper_casing
 from casescan_planner.core.plan import paper_options, plan_scan
 from casescan_planner.core.scanner import ScannerModel
-from casescan_scanner_sim.core.cell import default_cell, positioner_yaw_facing
+from casescan_planner.core.cell import default_cell, positioner_yaw_facing
 from casescan_scanner_sim.core.kinematics import OPWKinematics
 from casescan_scanner_sim.core.reach import check_reachability
 from casescan_scanner_sim.core.robot_model import IRB6700_LIMITS

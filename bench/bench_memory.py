@@ -39,7 +39,7 @@ from casescan_planner.core.casing import casing_from_parameters
 from casescan_planner.core.plan import PlanOptions, plan_scan
 from casescan_planner.core.scanner import paper_scanner
 from casescan_scanner_sim.core import executor as ex
-from casescan_scanner_sim.core.cell import default_cell
+from casescan_planner.core.cell import default_cell
 from casescan_scanner_sim.core.kinematics import OPWKinematics
 from casescan_scanner_sim.core.laser import LaserScanner
 from casescan_scanner_sim.core.tracker import TrackerModel
@@ -62,8 +62,8 @@ plan = plan_scan(casing, paper_scanner(), PlanOptions(method='model', surfaces='
 rows.append(('plan (model, both walls)', rss(), time.perf_counter() - t0))
 options = ex.ExecutorOptions(point_rate=480000.0, seed=1, unreachable='skip',
                              positioner_mode='follow')
-runner = ex.ScanExecutor(plan, layout, laser, TrackerModel(layout.tracker), OPWKinematics(),
-                         world, options=options)
+runner = ex.ScanExecutor(plan, layout, laser, TrackerModel.from_cell(layout),
+                         OPWKinematics(), world, options=options)
 t0 = time.perf_counter()
 points = 0
 for fr in runner.frames():

@@ -27,7 +27,7 @@ from casescan_planner.core.kinds import SCAN, SURFACE_CHOICES
 from casescan_planner.core.plan import paper_options, plan_scan
 from casescan_planner.core.scanner import paper_scanner
 from casescan_scanner_sim.core import executor as ex
-from casescan_scanner_sim.core.cell import default_cell
+from casescan_planner.core.cell import default_cell
 from casescan_scanner_sim.core.kinematics import OPWKinematics
 from casescan_scanner_sim.core.laser import LaserScanner
 from casescan_scanner_sim.core.tracker import TrackerModel
@@ -53,7 +53,7 @@ def run(rate: float, max_sim_time: float, surfaces: str, positioner: str,
     mesh = casing.mesh(0.005)
     world = SimWorld(layout, mesh, collision_spacing=0.01)
     laser = LaserScanner(mesh, paper_scanner(), backend=backend)
-    tracker = TrackerModel(layout.tracker)
+    tracker = TrackerModel.from_cell(layout)
     options = ex.ExecutorOptions(point_rate=rate, seed=1, unreachable='skip',
                                  positioner_mode=positioner, tracker_stride=tracker_stride)
     runner = ex.ScanExecutor(plan, layout, laser, tracker, OPWKinematics(), world,

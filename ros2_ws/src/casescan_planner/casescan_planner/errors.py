@@ -31,3 +31,7 @@ class PlanningError(PlannerError):
 
 class ExportError(PlannerError):
     """A plan cannot be exported (bad path, bad plan, unwritable file)."""
+
+
+class CellError(PlannerError):
+    """The cell description or cell file is invalid (a field, its value, what is allowed)."""

@@ -2,7 +2,11 @@
 
 Every error the simulator raises on bad input derives from :class:`SimError`, so a node can
 catch one class and answer ``success=false`` with the message. Add new classes here.
+A bad cell description raises ``casescan_planner.errors.CellError`` (the description lives in
+the planner core); it is re-exported here while modules being changed elsewhere import it
+from this module.
 """
+from casescan_planner.errors import CellError  # noqa: F401
 
 
 class SimError(Exception):
@@ -11,10 +15,6 @@ class SimError(Exception):
 
 class KinematicsError(SimError):
     """Bad input to the robot kinematics (wrong shape, non-finite values, bad parameters)."""
-
-
-class CellError(SimError):
-    """Inconsistent or impossible cell layout (transforms, sizes, margins)."""
 
 
 class WorldError(SimError):

@@ -65,7 +65,7 @@ _WORLD_PREFIXES = ('casing.', 'cell.', 'scanner.', 'tracker.')
 
 def _parameter_table() -> Tuple[ParamSpec, ...]:
     """Return the simulator's parameters (defaults of the cell from ``default_cell()``)."""
-    from casescan_scanner_sim.core.cell import default_cell
+    from casescan_planner.core.cell import default_cell
     cell = default_cell()
     rob = np.asarray(cell.robot_base, dtype=float)
     pos = np.asarray(cell.positioner_base, dtype=float)
@@ -291,7 +291,7 @@ class ScannerSimNode(Node):
     # ------------------------------------------------------------------ the cell
     def _layout(self) -> Any:
         """Cell layout from the parameters (defaults from ``default_cell()``)."""
-        from casescan_scanner_sim.core import cell as cellmod
+        from casescan_planner.core import cell as cellmod
         base = cellmod.default_cell()
 
         def pose(xyz: str, rpy: Optional[str], ref: np.ndarray) -> np.ndarray:

@@ -16,7 +16,7 @@ from casescan_planner.core.casing import paper_casing
 from casescan_planner.core.scanner import paper_scanner
 from casescan_scanner_sim.core import executor as ex
 from casescan_scanner_sim.core.pose_path import PosePath
-from casescan_scanner_sim.core.cell import default_cell
+from casescan_planner.core.cell import default_cell
 from casescan_scanner_sim.core.kinematics import OPWKinematics
 from casescan_scanner_sim.core.laser import LaserScanner
 from casescan_scanner_sim.core.tracker import TrackerModel
@@ -100,7 +100,7 @@ def cell():
     kin = OPWKinematics()
     world = FixtureWorld(layout, kin)
     laser = LaserScanner(MESH, paper_scanner(), n_threads=1)
-    tracker = TrackerModel(layout.tracker)
+    tracker = TrackerModel.from_cell(layout)
     yield layout, kin, world, laser, tracker
     world.close()
     laser.close()

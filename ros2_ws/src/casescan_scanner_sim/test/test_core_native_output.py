@@ -15,7 +15,7 @@ def test_world_prints_no_pybullet_banner() -> None:
     """Importing the world module and connecting a client prints neither banner."""
     out = _run("""
         from casescan_planner.core.casing import paper_casing
-        from casescan_scanner_sim.core.cell import default_cell
+        from casescan_planner.core.cell import default_cell
         from casescan_scanner_sim.core.world import SimWorld
         world = SimWorld(default_cell(), paper_casing(with_features=False).mesh(0.05))
         world.close()

@@ -6,7 +6,7 @@ from casescan_planner.core.casing import paper_casing
 from casescan_planner.core.plan import paper_options, plan_scan
 from casescan_planner.core.scanner import paper_scanner
 from casescan_scanner_sim.core import plan_samples as ps
-from casescan_scanner_sim.core.cell import default_cell
+from casescan_planner.core.cell import default_cell
 from casescan_scanner_sim.errors import CoverageEstimateError
 
 

@@ -9,7 +9,7 @@ from casescan_planner.core.casing import paper_casing
 from casescan_planner.core.kinds import APPROACH, RETREAT
 from casescan_planner.core.plan import paper_options, plan_scan
 from casescan_planner.core.scanner import ScannerModel
-from casescan_scanner_sim.core.cell import default_cell, positioner_yaw_facing
+from casescan_planner.core.cell import default_cell, positioner_yaw_facing
 from casescan_scanner_sim.core.reach import (check_reachability, mount_equivalent_poses,
                                              paper_like_rings)
 from casescan_scanner_sim.core.world import SimWorld

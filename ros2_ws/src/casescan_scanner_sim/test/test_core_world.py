@@ -8,13 +8,14 @@ from PIL import Image
 
 from casescan_planner.core import transforms as tf
 from casescan_planner.core.casing import paper_casing
-from casescan_scanner_sim.core.cell import (CellLayout, default_cell, look_at, pose6_matrix,
-                                            positioner_yaw_facing)
+from casescan_planner.core.cell import (CellLayout, default_cell, look_at, pose6_matrix,
+                                        positioner_yaw_facing)
 from casescan_scanner_sim.core.robot_model import angled_mount
 from casescan_scanner_sim.core import world as world_mod
 from casescan_scanner_sim.core.world import (RAY_CHUNK, SimWorld, decimate_mesh,
                                              fit_collision_mesh)
-from casescan_scanner_sim.errors import CellError, WorldError
+from casescan_planner.errors import CellError
+from casescan_scanner_sim.errors import WorldError
 
 
 @pytest.fixture(scope='module')
@@ -245,6 +246,14 @@ def test_layout_validation_and_frames():
         math.radians(30.0))
     with pytest.raises(CellError):
         look_at((0, 0, 0), (0, 0, 0))
+
+
+def test_default_mount_is_the_90_degree_bracket():
+    """The default cell's mount (cell description) is this model's 90 deg bracket."""
+    from casescan_scanner_sim.core import robot_model as rm
+    np.testing.assert_allclose(default_cell().scanner_mount,
+                               rm.angled_mount(rm.DEFAULT_BRACKET_ANGLE), atol=1e-12)
+    np.testing.assert_array_equal(rm.DEFAULT_SCANNER_MOUNT, default_cell().scanner_mount)
 
 
 def _tz(h):

@@ -228,12 +228,12 @@
       <inertia ixx="0.000585" ixy="0" ixz="0" iyy="0.000585" iyz="0" izz="0.00081"/>
     </inertial>
     <visual>
-      <origin xyz="0 0 0.03" rpy="0 0 -1.570796327"/>
+      <origin xyz="0 0 0.03" rpy="0 0 0"/>
       <geometry><cylinder radius="0.045" length="0.06"/></geometry>
       <material name="silver"/>
     </visual>
     <collision>
-      <origin xyz="0 0 0.03" rpy="0 0 -1.570796327"/>
+      <origin xyz="0 0 0.03" rpy="0 0 0"/>
       <geometry><cylinder radius="0.045" length="0.06"/></geometry>
     </collision>
   </link>

@@ -26,12 +26,12 @@ goes. The work is done in *chunks* of ``batch_frames`` frames, vectorised:
 
 Positioner. A plan's ``positioner_yaw`` is used when it has one; otherwise
 ``positioner_mode`` decides: ``'follow'`` (default) turns the turntable so every scan move
-faces the robot (:func:`~.cell.positioner_yaw_facing`, one yaw per chain of scan moves, so
-the table turns during posture adjustments, rises and approaches, never during a scan
-move); ``'fixed'`` keeps the casing at the layout's yaw (the paper's set-up). With
-``mount_flip`` the poses are turned half a turn about the viewing axis where that keeps the
-flange above the scanner (:func:`~.reach.mount_equivalent_poses`; inner rings on the 90 deg
-bracket).
+faces the robot (:func:`casescan_planner.core.cell.positioner_yaw_facing`, one yaw per
+chain of scan moves, so the table turns during posture adjustments, rises and approaches,
+never during a scan move); ``'fixed'`` keeps the casing at the layout's yaw (the paper's
+set-up). With ``mount_flip`` the poses are turned half a turn about the viewing axis where
+that keeps the flange above the scanner (:func:`~.reach.mount_equivalent_poses`; inner rings
+on the 90 deg bracket).
 
 Unreachable poses. Before moving, every pose is checked (inverse kinematics in the cell).
 ``unreachable='abort'`` ends the run before moving; ``'skip'`` leaves out the poses without
@@ -321,7 +321,7 @@ class ScanExecutor:
         core or decoded by ``casescan_planner.conversions.plan_from_msg``); the executor reads
         its ``positions``, ``quaternions``, ``kinds``, ``trigger``, ``ring_index``,
         ``positioner_yaw``, ``speed`` and ``adjust_time``.
-    :param layout: cell layout (``casescan_scanner_sim.core.cell.CellLayout``).
+    :param layout: cell layout (``casescan_planner.core.cell.CellLayout``).
     :param laser: laser scanner model with ``scan_frames(T_ws (K, 4, 4), n_points, rng,
         noise=...)`` over the casing mesh in the workpiece frame.
     :param tracker: the optical tracker (:class:`~.tracker.TrackerModel`).
@@ -386,7 +386,7 @@ class ScanExecutor:
             yaw = np.asarray(yaw_field, dtype=float)
             source = 'plan'
         elif self.options.positioner_mode == 'follow':
-            from casescan_scanner_sim.core.cell import positioner_yaw_facing
+            from casescan_planner.core.cell import positioner_yaw_facing
             yaw = positioner_yaw_facing(P, layout, np.cumsum(kinds != SCAN))
             source = 'follow'
         else:

@@ -44,6 +44,7 @@ from typing import Any, List, Optional
 import numpy as np
 
 from casescan_planner.core import transforms as tf
+from casescan_planner.core.cell import TurntableAxis
 from casescan_planner.core.kinds import ADJUST, APPROACH, KIND_NAMES as PLAN_KIND_NAMES
 from casescan_planner.core.kinds import RISE, SCAN, SegmentKind
 from casescan_scanner_sim.errors import MotionError
@@ -63,9 +64,10 @@ DEFAULT_TRANSIT_SPEED = 0.25
 DEFAULT_ROTATION_SPEED = 0.5
 #: Default rotation acceleration limit, rad/s^2.
 DEFAULT_ROTATION_ACCEL = 1.0
-#: Default positioner yaw speed, rad/s, and acceleration, rad/s^2.
-DEFAULT_POSITIONER_SPEED = math.radians(30.0)
-DEFAULT_POSITIONER_ACCEL = math.radians(120.0)
+#: Default positioner yaw speed, rad/s, and acceleration, rad/s^2: the default cell's
+#: turntable (:class:`casescan_planner.core.cell.TurntableAxis`).
+DEFAULT_POSITIONER_SPEED = TurntableAxis().speed
+DEFAULT_POSITIONER_ACCEL = TurntableAxis().accel
 
 
 def trapezoid_duration(length: float, speed: float, accel: float) -> float:

@@ -57,11 +57,11 @@ def plan_yaw(plan: Any, layout: Any, mode: str = 'plan') -> np.ndarray:
     :param layout: cell layout.
     :param mode: ``'plan'`` (the plan's ``positioner_yaw``; ``'fixed'`` when it has none),
         ``'fixed'`` (``layout.yaw`` throughout) or ``'follow'``
-        (:func:`~.cell.positioner_yaw_facing`).
+        (:func:`~casescan_planner.core.cell.positioner_yaw_facing`).
     :returns: ``(N,)`` rad.
     :raises CoverageEstimateError: on an unknown mode.
     """
-    from casescan_scanner_sim.core.cell import positioner_yaw_facing
+    from casescan_planner.core.cell import positioner_yaw_facing
     n = len(plan.kinds)
     given = getattr(plan, 'positioner_yaw', None)
     if mode == 'plan':

@@ -20,7 +20,7 @@ import numpy as np
 from casescan_planner.core import transforms as tf
 from casescan_planner.core.kinds import SURFACE_CHOICES, SURFACES
 
-from casescan_scanner_sim.core.cell import CellLayout
+from casescan_planner.core.cell import CellLayout
 from casescan_scanner_sim.core.kinematics import OPWKinematics, max_joint_speed_ratio, wrap_to_pi
 from casescan_scanner_sim.core.world import Contact, SimWorld
 from casescan_scanner_sim.errors import ReachError

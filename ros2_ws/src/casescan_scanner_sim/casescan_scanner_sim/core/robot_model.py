@@ -28,6 +28,7 @@ from xml.sax.saxutils import escape
 
 import numpy as np
 
+from casescan_planner.core import cell as cell_description
 from casescan_planner.core import transforms as tf
 
 from casescan_scanner_sim.errors import KinematicsError
@@ -249,12 +250,13 @@ def angled_mount(angle: float, gap: float = SCANNER_BRACKET_LENGTH) -> np.ndarra
     return T
 
 
-#: Default bracket angle, rad (see the cell layout study in docs/ and cell.default_cell).
+#: Bracket angle of the default cell's mount, rad (see the cell layout study in docs/ and
+#: ``casescan_planner.core.cell.default_cell``).
 DEFAULT_BRACKET_ANGLE = math.radians(90.0)
-#: Default mount ``tool0 -> scanner`` (4, 4): :func:`angled_mount` at
-#: :data:`DEFAULT_BRACKET_ANGLE` with a 0.06 m strut.
-DEFAULT_SCANNER_MOUNT: np.ndarray = angled_mount(DEFAULT_BRACKET_ANGLE)
-DEFAULT_SCANNER_MOUNT.setflags(write=False)
+#: Mount ``tool0 -> scanner`` (4, 4) of the default cell (defined in the cell description;
+#: :func:`angled_mount` at :data:`DEFAULT_BRACKET_ANGLE` with a 0.06 m strut gives it, a test
+#: checks that); the shipped URDF with the scanner is built with it.
+DEFAULT_SCANNER_MOUNT: np.ndarray = cell_description.DEFAULT_SCANNER_MOUNT
 
 #: Links that move rigidly together with the flange (no joint between them).
 TOOL_LINKS: Tuple[str, ...] = ('link_6', 'flange', 'tool0', 'scanner_bracket', 'scanner')

@@ -32,6 +32,7 @@ from typing import Any, Optional, Sequence, Tuple
 import numpy as np
 
 from casescan_planner.core import transforms as tf
+from casescan_planner.core.cell import CellLayout, TrackerView
 from casescan_scanner_sim.core.robot_model import SCANNER_BODY_SIZE
 from casescan_scanner_sim.errors import TrackerError
 
@@ -123,9 +124,16 @@ class TrackerVisibility:
         return ', '.join(parts)
 
 
+#: Working volume and tracking rule of the default cell (defined in the cell description).
+_VIEW = TrackerView()
+
+
 @dataclass
 class TrackerModel:
     """C-Track class binocular optical tracker.
+
+    Volume, baseline and ``min_targets`` default to the default cell's; a cell's own come
+    with :meth:`from_cell`.
 
     :param pose: world pose of the tracker frame, ``(4, 4)`` (normally ``layout.tracker``).
     :param near: nearest distance of the working volume along the viewing axis, m.
@@ -150,20 +158,34 @@ class TrackerModel:
     """
 
     pose: np.ndarray
-    near: float = 1.5
-    far: float = 4.0
-    half_angle_h: float = math.radians(25.0)
-    half_angle_v: float = math.radians(20.0)
-    baseline: float = 0.70
+    near: float = _VIEW.near
+    far: float = _VIEW.far
+    half_angle_h: float = _VIEW.half_angle_h
+    half_angle_v: float = _VIEW.half_angle_v
+    baseline: float = _VIEW.baseline
     target_positions: Optional[np.ndarray] = None
     target_normals: Optional[np.ndarray] = None
     facing_limit: float = math.radians(70.0)
-    min_targets: int = 4
+    min_targets: int = _VIEW.min_targets
     rate: float = 60.0
     sigma_position: float = 3.0e-5
     sigma_orientation: float = 5.0e-6
     target_offset: float = 0.003
     tracker_bodies: Sequence[str] = field(default_factory=lambda: ('tracker',))
+
+    @classmethod
+    def from_cell(cls, layout: CellLayout, **kwargs: Any) -> 'TrackerModel':
+        """Build the tracker of a cell: its pose, working volume, baseline and ``min_targets``.
+
+        :param layout: the cell description.
+        :param kwargs: the other fields (noise, targets, facing limit).
+        :returns: the model.
+        :raises TrackerError: on inconsistent parameters.
+        """
+        v = layout.tracker_view
+        return cls(layout.tracker, near=v.near, far=v.far, half_angle_h=v.half_angle_h,
+                   half_angle_v=v.half_angle_v, baseline=v.baseline,
+                   min_targets=v.min_targets, **kwargs)
 
     def __post_init__(self) -> None:
         """Validate the parameters and precompute the camera positions."""

@@ -25,7 +25,7 @@ import trimesh
 
 from casescan_planner.core import transforms as tf
 
-from casescan_scanner_sim.core.cell import CellLayout
+from casescan_planner.core.cell import CellLayout
 from casescan_scanner_sim.core.native_output import drop_native_lines
 from casescan_scanner_sim.core.kinematics import OPWKinematics
 from casescan_scanner_sim.core.robot_model import (DEFAULT_SCANNER_MOUNT, JOINT_NAMES,
