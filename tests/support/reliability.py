@@ -318,7 +318,7 @@ def _eq(x: Any, y: Any) -> bool:
 #: String parameters whose value is free text (any string is valid): no bad string exists.
 FREE_TEXT = {'frame_id', 'snapshot_dir', 'modbus.host'}
 #: Strings that are read as files: a missing file is a bad value.
-FILE_PARAMS = {'casing.mesh_file'}
+FILE_PARAMS = {'casing.mesh_file', 'cell_file'}
 #: Strings naming a file to write: a path in a missing directory is a bad value.
 OUTPUT_FILE_PARAMS = {'export.rapid_file'}
 

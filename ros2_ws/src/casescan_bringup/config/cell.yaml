@@ -15,7 +15,7 @@ positioner:
   top_height: 0.49                      # m: turntable top face above the base (nominal pose)
   pose: [0, 0, 0, 0, 0, 0]              # hexapod offset of the top: x y z (m), roll pitch yaw
   turntable:                            # the yaw axis that turns the casing
-    limits: [-720, 720]
+    limits: unlimited                   # [lower, upper], or unlimited
     speed: 30                           # per s
     accel: 120                          # per s^2
     home: 0                             # yaw when a plan gives none

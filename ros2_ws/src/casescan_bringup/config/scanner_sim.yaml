@@ -1,8 +1,6 @@
 # Parameters of casescan_scanner_sim (scanner_sim_node) for the demo session.
-# SI units (m, rad, s). The cell layout parameters (cell.robot_base_xyz, cell.positioner_xyz,
-# cell.positioner_yaw, cell.tracker_xyz, cell.tracker_rpy, scanner.mount_xyz,
-# scanner.mount_rpy) are left out on purpose: their defaults come from
-# casescan_scanner_sim.core.cell.default_cell(); set them here to move a part of the cell.
+# SI units (m, rad, s). The cell (robot, positioner, tracker, scanner mount, obstacles) is a
+# cell file (docs/cells.md): cell_file '' is the default cell, config/cell.yaml.
 /**/casescan_scanner_sim:
   ros__parameters:
     time_scale: 0.0              # 1 = real time, k = k x real time, 0 = as fast as possible
@@ -42,7 +40,7 @@
       mesh_file: ''
       with_features: true
       mesh_spacing: 0.01
-    tracker:
-      min_targets: 4
+    cell_file: ''                # '' = the default cell (config/cell.yaml); or a cell file
+    tracker:                     # measurement noise (the volume and min_targets: cell file)
       sigma_position: 3.0e-5     # m
       sigma_orientation: 5.0e-6  # rad

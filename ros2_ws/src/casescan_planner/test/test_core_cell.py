@@ -126,6 +126,8 @@ BAD_CASES = [
     ({'positioner': {'top_height': -1}}, 'positioner.top_height must be a number in'),
     ({'positioner': {'pose': [0, 0, 0]}}, 'positioner.pose must be a list of 6 numbers'),
     ({'positioner': {'turntable': {'limits': [10, -10]}}}, 'positioner.turntable.limits'),
+    ({'positioner': {'turntable': {'limits': 'none'}}},
+     'positioner.turntable.limits must be [lower, upper] (rad) or unlimited'),
     ({'positioner': {'turntable': {'speed': 0}}}, 'positioner.turntable.speed must be'),
     ({'positioner': {'turntable': {'home': 400, 'limits': [-360, 360]}}, 'angles': 'deg'},
      'positioner.turntable.home must lie within'),
@@ -188,6 +190,18 @@ def test_file_level_errors(tmp_path):
     assert cm.cell_or_default('').identity == cm.default_cell().identity
 
 
+def test_turntable_limits(tmp_path):
+    free = cm.default_cell().turntable
+    assert free.unlimited
+    free.check_yaw(np.radians([-2160.0, 180.0]))
+    cell = cm.load_cell(_write(tmp_path, {'name': 'limited', 'angles': 'deg', 'positioner': {
+        'turntable': {'limits': [-400, 400]}}}))
+    assert cell.turntable.limits == pytest.approx((math.radians(-400), math.radians(400)))
+    cell.turntable.check_yaw(np.radians([-399.0, 399.0]))
+    with pytest.raises(CellError, match=r'positioner_yaw\[1\] = 401.00 deg is outside'):
+        cell.turntable.check_yaw(np.radians([0.0, 401.0]))
+
+
 def test_layout_refuses_what_the_models_cannot_represent():
     ref = cm.default_cell()
     tilted = ref.robot_base @ np.block([[tf.rot_x(0.1), np.zeros((3, 1))],
@@ -197,7 +211,7 @@ def test_layout_refuses_what_the_models_cannot_represent():
     with pytest.raises(CellError, match='fixture'):
         ref.with_changes(workpiece_on_positioner=cm.xyz_rpy_matrix((0.1, 0, 0.1), (0, 0, 0)))
     with pytest.raises(CellError, match='turntable limits'):
-        ref.with_changes(yaw=100.0)
+        ref.with_changes(yaw=2.0, turntable=cm.TurntableAxis(limits=(-1.0, 1.0)))
     with pytest.raises(CellError, match='unique'):
         box = cm.Obstacle('a', (0.0, 0.0, 0.0), (1.0, 1.0, 1.0))
         ref.with_changes(obstacles=(box, box))

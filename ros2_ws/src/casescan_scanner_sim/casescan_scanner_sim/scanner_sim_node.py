@@ -16,7 +16,6 @@ import threading
 import time
 from typing import Any, List, Optional, Tuple
 
-import numpy as np
 from casescan_msgs.action import ExecuteScan
 from casescan_msgs.msg import IoState, ScanPlan, ScanProgress
 from geometry_msgs.msg import PoseStamped
@@ -36,12 +35,12 @@ from casescan_common.core.params import ParamSpec
 from casescan_common.node import run_node
 from casescan_common.params import declare_parameters
 from casescan_planner.conversions import plan_from_msg
-from casescan_planner.core import transforms as tf
 from casescan_planner.core.kinds import SCAN
 from casescan_planner.core.casing import paper_casing
 from casescan_planner.core.plan import ScanPlan as ScanPlanCore
 from casescan_planner.core.scanner import paper_scanner
-from casescan_planner.errors import PlannerError
+from casescan_planner.core.cell import CellLayout, cell_or_default
+from casescan_planner.errors import CellError, PlannerError
 from casescan_scanner_sim import conversions as cv
 from casescan_scanner_sim.core import executor as ex
 from casescan_scanner_sim.core import motion as mo
@@ -60,18 +59,11 @@ TRIGGER_SOURCES = ('io', 'plan')
 IDLE_PERIOD = 0.05
 
 #: Parameters that need the world (casing mesh, cell, tracker) to be rebuilt.
-_WORLD_PREFIXES = ('casing.', 'cell.', 'scanner.', 'tracker.')
+_WORLD_PREFIXES = ('casing.', 'cell_file', 'tracker.')
 
 
 def _parameter_table() -> Tuple[ParamSpec, ...]:
-    """Return the simulator's parameters (defaults of the cell from ``default_cell()``)."""
-    from casescan_planner.core.cell import default_cell
-    cell = default_cell()
-    rob = np.asarray(cell.robot_base, dtype=float)
-    pos = np.asarray(cell.positioner_base, dtype=float)
-    trk = np.asarray(cell.tracker, dtype=float)
-    mnt = np.asarray(cell.scanner_mount, dtype=float)
-
+    """Return the simulator's parameters (the cell comes from ``cell_file``)."""
     specs: list[ParamSpec] = []
 
     def fl(name: str, value: float, lo: float, hi: float, text: str) -> None:
@@ -94,7 +86,7 @@ def _parameter_table() -> Tuple[ParamSpec, ...]:
     other('noise', True, 'add scanner and tracker noise')
     other('positioner.mode', 'follow', "plans without positioner_yaw: 'follow' (the "
           'turntable presents every scan move to the robot, turning during adjustments, '
-          "rises and approaches only) or 'fixed' (the casing stays at cell.positioner_yaw, "
+          "rises and approaches only) or 'fixed' (the casing stays at the cell's turntable home, "
           'the paper set-up; unreachable poses are then reported and skipped)',
           tuple(ex.POSITIONER_MODES))
     other('unreachable', 'skip', "unreachable plan poses: 'skip' (leave them and the scan "
@@ -133,21 +125,9 @@ def _parameter_table() -> Tuple[ParamSpec, ...]:
           "placement: its axis is fitted); '' = parametric cone")
     other('casing.with_features', True, 'parametric cone: add the milled features')
     fl('casing.mesh_spacing', 0.01, 0.001, 0.1, 'grid spacing of the parametric mesh, m')
-    other('cell.robot_base_xyz', [float(v) for v in rob[:3, 3]],
-          'robot base position in the world, m')
-    other('cell.positioner_xyz', [float(v) for v in pos[:3, 3]],
-          'positioner base position in the world, m')
-    fl('cell.positioner_yaw', float(getattr(cell, 'yaw', 0.0)), -2 * math.pi,
-       2 * math.pi, 'positioner yaw when the plan gives none, rad')
-    other('cell.tracker_xyz', [float(v) for v in trk[:3, 3]],
-          'tracker position in the world, m')
-    other('cell.tracker_rpy', [float(v) for v in tf.rpy_from_matrix(trk[:3, :3])],
-          'tracker orientation (roll, pitch, yaw) in the world, rad')
-    other('scanner.mount_xyz', [float(v) for v in mnt[:3, 3]],
-          'tool0 -> scanner translation, m')
-    other('scanner.mount_rpy', [float(v) for v in tf.rpy_from_matrix(mnt[:3, :3])],
-          'tool0 -> scanner rotation (roll, pitch, yaw), rad')
-    it('tracker.min_targets', 4, 1, 20, 'visible targets needed for tracking')
+    other('cell_file', '', "cell file (YAML, docs/cells.md): robot, positioner, tracker, "
+          "scanner mount, obstacles; '' = the default cell (casescan_bringup/config/"
+          'cell.yaml)')
     fl('tracker.sigma_position', 3e-5, 0.0, 0.01, 'tracker position noise, m')
     fl('tracker.sigma_orientation', 5e-6, 0.0, 0.01, 'tracker orientation noise, rad')
     it('seed', -1, -1, 2 ** 31 - 1, 'random seed, -1 = random')
@@ -266,12 +246,11 @@ class ScannerSimNode(Node):
             if isinstance(v, float) and not math.isfinite(v):
                 return SetParametersResult(successful=False,
                                            reason=f'{p.name} must be finite, got {v}')
-            if p.name.endswith(('_xyz', '_rpy')):
-                arr = list(v) if isinstance(v, (list, tuple)) or hasattr(v, '__len__') else []
-                if (p.type_ != Parameter.Type.DOUBLE_ARRAY or len(arr) != 3
-                        or not all(math.isfinite(x) for x in arr)):
-                    return SetParametersResult(successful=False,
-                                               reason=f'{p.name} must be 3 finite floats')
+            if p.name == 'cell_file':
+                try:
+                    cell_or_default(str(v))
+                except CellError as exc:
+                    return SetParametersResult(successful=False, reason=str(exc))
             if p.name == 'casing.mesh_file' and v and not os.path.isfile(str(v)):
                 return SetParametersResult(
                     successful=False, reason=f'casing.mesh_file {v!r}: no such file (STL/OBJ/'
@@ -289,24 +268,12 @@ class ScannerSimNode(Node):
         return SetParametersResult(successful=True)
 
     # ------------------------------------------------------------------ the cell
-    def _layout(self) -> Any:
-        """Cell layout from the parameters (defaults from ``default_cell()``)."""
-        from casescan_planner.core import cell as cellmod
-        base = cellmod.default_cell()
+    def _layout(self) -> CellLayout:
+        """Return the cell description of ``cell_file`` ('' = the default cell).
 
-        def pose(xyz: str, rpy: Optional[str], ref: np.ndarray) -> np.ndarray:
-            T = np.array(ref, dtype=float, copy=True)
-            T[:3, 3] = np.asarray(self._p(xyz), dtype=float)
-            if rpy is not None:
-                T[:3, :3] = tf.matrix_from_rpy(*np.asarray(self._p(rpy), dtype=float))
-            return T
-
-        return base.with_changes(
-            robot_base=pose('cell.robot_base_xyz', None, base.robot_base),
-            positioner_base=pose('cell.positioner_xyz', None, base.positioner_base),
-            tracker=pose('cell.tracker_xyz', 'cell.tracker_rpy', base.tracker),
-            scanner_mount=pose('scanner.mount_xyz', 'scanner.mount_rpy', base.scanner_mount),
-            yaw=float(self._p('cell.positioner_yaw')))
+        :raises CellError: on a bad file (at start; a set of a bad file is refused).
+        """
+        return cell_or_default(str(self._p('cell_file')))
 
     def _build_sim(self) -> bool:
         """(Re)build the casing mesh, world, laser and tracker from the parameters.
@@ -337,9 +304,9 @@ class ScannerSimNode(Node):
             if laser.native_error:
                 self.get_logger().warning(
                     f'laser on the slower numpy/embreex path: {laser.native_error}')
-            tracker = TrackerModel(layout.tracker, min_targets=int(self._p('tracker.min_targets')),
-                                   sigma_position=float(self._p('tracker.sigma_position')),
-                                   sigma_orientation=float(self._p('tracker.sigma_orientation')))
+            tracker = TrackerModel.from_cell(
+                layout, sigma_position=float(self._p('tracker.sigma_position')),
+                sigma_orientation=float(self._p('tracker.sigma_orientation')))
             self._sim = dict(layout=layout, world=world, laser=laser, tracker=tracker,
                              kinematics=OPWKinematics(), mesh=mesh)
             self._world_dirty = False
@@ -626,8 +593,8 @@ class ScannerSimNode(Node):
             tracker_stride=int(self._p('tracker_stride')),
             batch_frames=int(self._p('batch_frames')),
             seed=None if seed < 0 else seed,
-            motion=mo.MotionOptions(accel=float(self._p('accel')),
-                                    transit_speed=float(self._p('transit_speed'))))
+            motion=mo.cell_motion(sim['layout'], accel=float(self._p('accel')),
+                                  transit_speed=float(self._p('transit_speed'))))
         io_mode = self._p('trigger_source') == 'io'
         trigger = self._io_trigger_source(scale) if io_mode else 'plan'
         try:

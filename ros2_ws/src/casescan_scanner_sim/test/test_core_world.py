@@ -282,3 +282,34 @@ def test_positioner_yaw_facing_presents_patch_to_robot():
         assert abs(math.remainder(az - lay.scan_azimuth, 2 * math.pi)) < 1e-9
     seg = positioner_yaw_facing(P, lay, segments=[0, 0, 1, 1])
     assert seg[0] == seg[1] and seg[2] == seg[3]
+
+
+def test_obstacles_block_the_robot_and_the_tracker(mesh, tmp_path):
+    """A box where the arm stands and a mesh (in mm) between tracker and casing."""
+    from casescan_planner.core.cell import Obstacle
+    from casescan_planner.core.identity import hash_file
+    lay = default_cell()
+    world0 = SimWorld(lay, mesh)
+    world0.set_joints(np.zeros(6))
+    elbow = world0.link_pose('link_3')[:3, 3]
+    world0.close()
+    guard = tmp_path / 'guard.stl'
+    trimesh.creation.box((400.0, 400.0, 400.0)).export(str(guard))      # mm
+    eye = lay.tracker[:3, 3]
+    mid = 0.5 * (eye + lay.world_from_workpiece()[:3, 3])
+    cell = lay.with_changes(obstacles=(
+        Obstacle('column', tuple(elbow), (0.3, 0.3, 0.3)),
+        Obstacle('guard', tuple(mid), (), (0.0, 0.0, 0.3), str(guard), 'mm',
+                 hash_file(str(guard)))))
+    with SimWorld(cell, mesh) as w:
+        assert {'column', 'guard'} <= set(w.body_names.values())
+        w.set_joints(np.zeros(6))
+        hits = {c.body_b for c in w.check_collisions(0.0)}
+        assert 'column' in hits
+        ok, body = w.ray_test(eye[None], lay.world_from_workpiece()[None, :3, 3])
+        assert ok[0] and body[0] == 'guard'
+        lo, hi = w.client.getAABB(w.body_id('guard'))
+        np.testing.assert_allclose(np.subtract(hi, lo)[2], 0.4, atol=0.01)   # mm -> m
+    trimesh.creation.box((400.0, 400.0, 500.0)).export(str(guard))
+    with pytest.raises(WorldError, match='changed since the cell file was read'):
+        SimWorld(cell, mesh)

@@ -139,3 +139,46 @@ def test_sigterm_mid_goal_exits_cleanly(launch_node, ros_node):
     assert not second.accepted
     assert proc.stop(signal.SIGTERM) == 0
     assert 'Traceback' not in proc.output()
+
+
+def _set_params(ros_node, values):
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+
+    client = ros_node.node.create_client(SetParameters, '/casescan_scanner_sim/set_parameters')
+    request = SetParameters.Request()
+    request.parameters = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
+    return list(ros_node.call(client, request).results)
+
+
+def test_cell_file_bad_at_start_then_refused_then_good(launch_node, ros_node, tmp_path):
+    """A malformed cell file at start: goals abort naming the field; a bad set is refused."""
+    from casescan_msgs.action import ExecuteScan
+    from rclpy.action import ActionClient
+
+    broken = tmp_path / 'broken.yaml'
+    broken.write_text('name: broken\ntracker: {near: -1}\n')
+    typo = tmp_path / 'typo.yaml'
+    typo.write_text('name: typo\nrobot: {bse_xyz: [0, 0, 0]}\n')
+    good = tmp_path / 'good.yaml'
+    good.write_text('name: good\nangles: deg\nobstacles:\n'
+                    '  - {name: cabinet, center: [1.5, -1.8, 0.9], size: [0.6, 0.8, 1.8]}\n')
+    proc = launch_node('casescan_scanner_sim', 'scanner_sim_node',
+                       params={'trigger_source': 'plan', 'time_scale': 0.0,
+                               'cell_file': str(broken)})
+    proc.wait_for_node('/casescan_scanner_sim', 30.0)
+    client = ActionClient(ros_node.node, ExecuteScan, 'execute_scan')
+    assert ros_node.spin_until(client.server_is_ready, 15.0)
+    handle, _ = _goal(ros_node, client, plan=_plan_msg())
+    res = ros_node.wait_future(handle.get_result_async(), 20.0).result
+    assert not res.success and 'tracker.near must be a number' in res.message, res.message
+    (result,) = _set_params(ros_node, {'cell_file': str(typo)})
+    assert not result.successful and 'robot.bse_xyz is not a cell key' in result.reason
+    (result,) = _set_params(ros_node, {'cell_file': str(tmp_path / 'missing.yaml')})
+    assert not result.successful and 'cannot read cell file' in result.reason
+    (result,) = _set_params(ros_node, {'cell_file': str(good)})
+    assert result.successful, result.reason
+    handle, _ = _goal(ros_node, client, plan=_plan_msg())
+    res = ros_node.wait_future(handle.get_result_async(), 60.0).result
+    assert res.success, res.message
+    assert proc.running() and proc.stop(signal.SIGTERM) == 0

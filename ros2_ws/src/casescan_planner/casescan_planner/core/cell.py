@@ -34,7 +34,8 @@ with ``angles: deg``)::
       base_yaw: 0.0
       top_height: 0.49                  # turntable top face above the base, nominal pose
       pose: [0, 0, 0, 0, 0, 0]          # hexapod offset of the top: x y z, roll pitch yaw
-      turntable: {limits: [-720, 720], speed: 30, accel: 120, home: 0}
+      turntable: {limits: unlimited, speed: 30, accel: 120, home: 0}
+                                        # limits: [lower, upper], or unlimited
       presentation: {outer: 180, inner: 0}   # optional, world azimuths (default: toward
                                         # the robot for the outer wall, away for the inner)
       geometry: {...}                   # optional body sizes (PositionerGeometry fields)
@@ -313,22 +314,48 @@ class TrackerView:
 class TurntableAxis:
     """The turntable's yaw axis: limits, speed and acceleration (rad, rad/s, rad/s^2).
 
-    :param limits: ``(lower, upper)`` yaw limits, rad.
+    The default turntable turns without limit, as the rotary axes of ABB's positioners do;
+    plans that turn it the same way at every posture adjustment wind it up by a full turn
+    per ring (the paper casing's six rings: 2160 deg).
+
+    :param limits: ``(lower, upper)`` yaw limits, rad; ``(-inf, inf)`` = unlimited.
     :param speed: yaw speed limit, rad/s.
     :param accel: yaw acceleration limit, rad/s^2.
     """
 
-    limits: Tuple[float, float] = (math.radians(-720.0), math.radians(720.0))
+    limits: Tuple[float, float] = (-math.inf, math.inf)
     speed: float = math.radians(30.0)
     accel: float = math.radians(120.0)
+
+    @property
+    def unlimited(self) -> bool:
+        """Whether the axis turns without limit."""
+        return math.isinf(self.limits[0])
+
+    def check_yaw(self, yaw: np.ndarray, what: str = 'positioner_yaw') -> None:
+        """Raise when a yaw leaves the limits.
+
+        :param yaw: ``(N,)`` turntable yaw, rad.
+        :param what: name of the values for the message.
+        :raises CellError: naming the first value outside the limits.
+        """
+        y = np.asarray(yaw, dtype=float).reshape(-1)
+        bad = (y < self.limits[0]) | (y > self.limits[1])
+        if np.any(bad):
+            i = int(np.argmax(bad))
+            raise CellError(f'{what}[{i}] = {math.degrees(y[i]):.2f} deg is outside the '
+                            f'turntable limits [{math.degrees(self.limits[0]):.2f}, '
+                            f'{math.degrees(self.limits[1]):.2f}] deg of the cell')
 
     def __post_init__(self) -> None:
         """Validate the axis."""
         lim = tuple(float(v) for v in self.limits) if isinstance(
             self.limits, (list, tuple, np.ndarray)) else ()
-        if len(lim) != 2 or not all(math.isfinite(v) for v in lim) or not lim[0] < lim[1]:
+        if len(lim) != 2 or any(math.isnan(v) for v in lim) or not lim[0] < lim[1] \
+                or math.isinf(lim[0]) != math.isinf(lim[1]):
             raise CellError(f'positioner.turntable.limits must be [lower, upper] with lower '
-                            f'< upper, got {self.limits!r}')
+                            f'< upper (both finite, or both infinite: unlimited), got '
+                            f'{self.limits!r}')
         object.__setattr__(self, 'limits', lim)
         _positive('positioner.turntable', 'speed', self.speed)
         _positive('positioner.turntable', 'accel', self.accel)
@@ -669,7 +696,8 @@ class CellLayout:
                 'base_yaw': _upright_yaw('positioner_base', pb),
                 'top_height': float(self.positioner_top_height),
                 'pose': self.positioner_pose.tolist(),
-                'turntable': {'limits': list(self.turntable.limits),
+                'turntable': {'limits': ('unlimited' if self.turntable.unlimited
+                                         else list(self.turntable.limits)),
                               'speed': float(self.turntable.speed),
                               'accel': float(self.turntable.accel), 'home': float(self.yaw)},
                 'presentation': {'outer': float(self.scan_azimuth),
@@ -936,15 +964,23 @@ def cell_from_definition(data: Mapping[str, Any], *, where: str = 'cell',
         pose6 = tuple(base.positioner_pose)
     tt = rd.section(pos, 'positioner.turntable', _SECTION_KEYS['positioner.turntable'])
     bt = base.turntable
-    limits = got(tt, 'limits', lambda v: rd.vector('positioner.turntable.limits', v, 2,
-                                                   -10 * turn, 10 * turn, angle=True),
-                 bt.limits)
+
+    def read_limits(v: Any) -> Tuple[float, ...]:
+        if v == 'unlimited':
+            return (-math.inf, math.inf)
+        if not isinstance(v, (list, tuple)):
+            raise rd.fail('positioner.turntable.limits', f'must be [lower, upper] '
+                          f'({rd.unit}) or unlimited', v)
+        return rd.vector('positioner.turntable.limits', v, 2, -100 * turn, 100 * turn,
+                         angle=True)
+
+    limits = got(tt, 'limits', read_limits, bt.limits)
     speed = got(tt, 'speed', lambda v: rd.number('positioner.turntable.speed', v, 1e-6, turn,
                                                  '/s', angle=True), bt.speed)
     accel = got(tt, 'accel', lambda v: rd.number('positioner.turntable.accel', v, 1e-6,
                                                  100 * turn, '/s^2', angle=True), bt.accel)
-    home = got(tt, 'home', lambda v: rd.number('positioner.turntable.home', v, -10 * turn,
-                                               10 * turn, angle=True), base.yaw)
+    home = got(tt, 'home', lambda v: rd.number('positioner.turntable.home', v, -100 * turn,
+                                               100 * turn, angle=True), base.yaw)
     try:
         turntable = TurntableAxis(limits=limits, speed=speed, accel=accel)
     except CellError as exc:
@@ -1201,7 +1237,8 @@ def cell_yaml(layout: CellLayout, *, angles: str = 'deg',
     add(f'  pose: {_vec(p["pose"][:3])[:-1]}, {_vec(p["pose"][3:], k)[1:]}   # hexapod offset '
         'of the top: x y z (m), roll pitch yaw')
     add('  turntable:                      # the yaw axis that turns the casing')
-    add(f'    limits: {_vec(tt["limits"], k)}')
+    add('    limits: unlimited  # [lower, upper], or unlimited' if tt['limits'] == 'unlimited'
+        else f'    limits: {_vec(tt["limits"], k)}')
     add(f'    speed: {_fmt(tt["speed"], k)}                     # per s')
     add(f'    accel: {_fmt(tt["accel"], k)}                    # per s^2')
     add(f'    home: {_fmt(tt["home"], k)}                        # yaw when a plan gives none')

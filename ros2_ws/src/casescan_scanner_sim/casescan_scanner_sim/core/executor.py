@@ -58,6 +58,7 @@ import numpy as np
 from casescan_planner.core import transforms as tf
 from casescan_planner.core.kinds import APPROACH, RETREAT, SCAN
 from casescan_planner.core.plan import ScanPlan
+from casescan_planner.errors import CellError
 from casescan_scanner_sim.core import motion as mo
 from casescan_scanner_sim.core.joint_speeds import JointSpeedViolation, speed_violations
 from casescan_scanner_sim.core.pose_path import PosePath
@@ -105,7 +106,8 @@ class ExecutorOptions:
     :param tracker_stride: test the tracker's lines of sight every this many frames.
     :param batch_frames: frames computed per chunk (IK, tracker, laser batches).
     :param seed: seed of the random generator (None: random).
-    :param motion: motion limits of the robot program.
+    :param motion: motion limits of the robot program (in a cell: :func:`.motion.cell_motion`,
+        which takes the cell's turntable speed and acceleration).
     """
 
     frame_rate: float = 60.0
@@ -392,6 +394,10 @@ class ScanExecutor:
         else:
             yaw = np.full(n, float(getattr(layout, 'yaw', 0.0)))
             source = 'fixed'
+        try:
+            layout.turntable.check_yaw(yaw, f'positioner yaw ({source})')
+        except CellError as exc:
+            raise ExecutionError(f'{exc}: the plan cannot run in this cell') from exc
         self.flipped = np.zeros(n, dtype=bool)
         if self.options.mount_flip:
             from casescan_scanner_sim.core.reach import mount_equivalent_poses

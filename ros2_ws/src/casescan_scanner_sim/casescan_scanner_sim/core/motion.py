@@ -44,7 +44,7 @@ from typing import Any, List, Optional
 import numpy as np
 
 from casescan_planner.core import transforms as tf
-from casescan_planner.core.cell import TurntableAxis
+from casescan_planner.core.cell import CellLayout, TurntableAxis
 from casescan_planner.core.kinds import ADJUST, APPROACH, KIND_NAMES as PLAN_KIND_NAMES
 from casescan_planner.core.kinds import RISE, SCAN, SegmentKind
 from casescan_scanner_sim.errors import MotionError
@@ -324,6 +324,17 @@ class MotionOptions:
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise MotionError(f'motion option {name} must be a finite number > 0, '
                                   f'got {value!r}')
+
+
+def cell_motion(layout: CellLayout, **limits: float) -> MotionOptions:
+    """Motion limits in a cell: the cell's turntable speed and acceleration.
+
+    :param layout: the cell description (``turntable``).
+    :param limits: the other :class:`MotionOptions` fields (accel, transit_speed, ...).
+    :returns: the options.
+    """
+    return MotionOptions(positioner_speed=float(layout.turntable.speed),
+                         positioner_accel=float(layout.turntable.accel), **limits)
 
 
 def _plan_arrays(plan: Any) -> tuple:

@@ -5,7 +5,9 @@ links ``base_link`` .. ``link_6``, ``flange``, ``tool0``, ``scanner_bracket``,
 ``scanner``), ``'casing'`` (static concave triangle mesh, workpiece frame), ``'positioner'``
 (hexapod base plate, six legs and platform; static for a given ``positioner_pose``),
 ``'turntable'`` (rotary table, fixture bars and posts; turns with the positioner yaw
-together with the casing), ``'floor'`` and ``'tracker'`` (camera bar on a tripod).
+together with the casing), ``'floor'``, ``'tracker'`` (camera bar on a tripod) and one body
+per obstacle of the cell, under the obstacle's name (a box, or a mesh loaded from its file;
+static; it blocks the robot and the tracker's lines of sight).
 
 The robot is kinematic: :meth:`SimWorld.set_joints` places it, nothing is stepped. Poses
 returned by :meth:`SimWorld.scanner_pose` come from the double-precision OPW forward
@@ -52,7 +54,9 @@ _ROBOT_GROUPS: Tuple[Tuple[str, ...], ...] = (
 
 _COLORS = {'casing': (0.70, 0.72, 0.78, 1.0), 'positioner': (0.30, 0.45, 0.65, 1.0),
            'turntable': (0.45, 0.55, 0.70, 1.0), 'floor': (0.82, 0.82, 0.80, 1.0),
-           'tracker': (0.15, 0.15, 0.15, 1.0)}
+           'tracker': (0.15, 0.15, 0.15, 1.0), 'obstacle': (0.75, 0.55, 0.25, 1.0)}
+#: Bodies of every world besides the robot (the obstacles of a cell come after them).
+_FIXED_BODIES = ('casing', 'positioner', 'turntable', 'floor', 'tracker')
 
 
 @dataclass(frozen=True)
@@ -62,7 +66,7 @@ class Contact:
     :param body_a: body name of the robot side (``'robot'``).
     :param link_a: robot link name.
     :param body_b: other body name (``'casing'``, ``'positioner'``, ``'turntable'``,
-        ``'floor'``, ``'tracker'``, or ``'robot'`` for self-collision).
+        ``'floor'``, ``'tracker'``, an obstacle's name, or ``'robot'`` for self-collision).
     :param distance: signed distance, m (negative = penetration).
     :param point: closest point on ``link_a``, world frame, m, ``(3,)``.
     :param link_b: link name on ``body_b`` (robot links for self-collision, else ``''``).
@@ -161,6 +165,42 @@ def fit_collision_mesh(mesh: trimesh.Trimesh, max_faces: int, max_error: float
         spacing *= 1.25
 
 
+def load_obstacle_mesh(path: str, units: str, sha256: str = '') -> trimesh.Trimesh:
+    """Read the mesh of an obstacle (in its own frame, m).
+
+    :param path: mesh file (STL, OBJ, PLY, ...).
+    :param units: ``'m'`` or ``'mm'`` (the file's length unit).
+    :param sha256: the hash the cell description recorded ('' = do not check).
+    :returns: the mesh in m.
+    :raises WorldError: when the file is unreadable, not a mesh, too large, or changed since
+        the cell was read.
+    """
+    from casescan_planner.core.cell import MESH_UNITS
+    from casescan_planner.core.identity import hash_file
+    try:
+        if sha256 and hash_file(path) != sha256:
+            raise WorldError(f'obstacle mesh {path} changed since the cell file was read '
+                             '(its hash differs): load the cell file again')
+        mesh = trimesh.load(path, force='mesh', process=True)
+    except OSError as exc:
+        raise WorldError(f'cannot read obstacle mesh {path}: {exc}') from exc
+    except WorldError:
+        raise
+    except Exception as exc:  # trimesh raises many types on garbage input
+        raise WorldError(f'cannot read obstacle mesh {path}: {type(exc).__name__}: '
+                         f'{exc}') from exc
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise WorldError(f'obstacle mesh {path} holds no triangles')
+    if len(mesh.faces) > MAX_COLLISION_FACES:
+        raise WorldError(f'obstacle mesh {path} has {len(mesh.faces)} faces, at most '
+                         f'{MAX_COLLISION_FACES} fit a collision shape: simplify it')
+    if units not in MESH_UNITS:
+        raise WorldError(f"obstacle mesh units must be one of {list(MESH_UNITS)}, got "
+                         f'{units!r}')
+    mesh.apply_scale(MESH_UNITS[units])
+    return mesh
+
+
 class SimWorld:
     """The cell in one PyBullet DIRECT client.
 
@@ -191,6 +231,7 @@ class SimWorld:
             self._build_positioner()
             self._build_casing(casing_mesh, collision_spacing)
             self._build_tracker()
+            self._build_obstacles()
         except Exception:
             self.close()
             raise
@@ -250,7 +291,8 @@ class SimWorld:
         for i in range(-1, p.getNumJoints(body)):
             p.setCollisionFilterGroupMask(body, i, 1, 1)
 
-    def _compound(self, name: str, prims: Sequence[_Prim], pose: np.ndarray) -> None:
+    def _compound(self, name: str, prims: Sequence[_Prim], pose: np.ndarray,
+                  color: str = '') -> None:
         p = self.client
         kinds, radii, half, lengths, poss, orns = [], [], [], [], [], []
         for prim in prims:
@@ -273,7 +315,8 @@ class SimWorld:
         vis = p.createVisualShapeArray(shapeTypes=kinds, radii=radii, halfExtents=half,
                                        lengths=lengths, visualFramePositions=poss,
                                        visualFrameOrientations=orns,
-                                       rgbaColors=[list(_COLORS[name])] * len(kinds))
+                                       rgbaColors=[list(_COLORS[color or name])]
+                                       * len(kinds))
         pos, quat = tf.pose_from_matrix(pose)
         body = p.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=col,
                                  baseVisualShapeIndex=vis, basePosition=pos.tolist(),
@@ -384,6 +427,30 @@ class SimWorld:
             Ts, length = _segment_frame(a, b)
             prims.append(_Prim('cylinder', (g.leg_radius, length), inv @ Ts))
         self._compound('tracker', prims, Tt)
+
+    def _build_obstacles(self) -> None:
+        """One static body per obstacle of the cell: a box, or a mesh from its file."""
+        p = self.client
+        self.obstacle_names: Tuple[str, ...] = tuple(o.name for o in self.layout.obstacles)
+        for o in self.layout.obstacles:
+            if not o.is_mesh:
+                self._compound(o.name, [_Prim('box', tuple(o.size), np.eye(4))], o.pose,
+                               color='obstacle')
+                continue
+            mesh = load_obstacle_mesh(o.mesh, o.units, o.mesh_sha256)
+            v = np.asarray(mesh.vertices, dtype=float)
+            f = np.asarray(mesh.faces, dtype=np.int64).reshape(-1).astype(int).tolist()
+            col = p.createCollisionShape(pybullet.GEOM_MESH, vertices=v.tolist(), indices=f,
+                                         flags=pybullet.GEOM_FORCE_CONCAVE_TRIMESH)
+            if col < 0:
+                raise WorldError(f'PyBullet refused the mesh of obstacle {o.name!r} '
+                                 f'({o.mesh}, {len(mesh.faces)} faces)')
+            vis = p.createVisualShape(pybullet.GEOM_MESH, vertices=v.tolist(), indices=f,
+                                      rgbaColor=list(_COLORS['obstacle']))
+            pos, quat = tf.pose_from_matrix(o.pose)
+            self._register(o.name, p.createMultiBody(
+                baseMass=0.0, baseCollisionShapeIndex=col, baseVisualShapeIndex=vis,
+                basePosition=pos.tolist(), baseOrientation=quat.tolist()))
 
     # ------------------------------------------------------------------ state
     @property
@@ -505,7 +572,7 @@ class SimWorld:
                     best[key] = Contact('robot', la, body_b, d, np.array(c[5], dtype=float),
                                         lb)
 
-        for name in ('casing', 'positioner', 'turntable', 'floor', 'tracker'):
+        for name in _FIXED_BODIES + self.obstacle_names:
             add(name, p.getClosestPoints(rid, self._ids[name], m), False)
         if self_collision:
             for a, b in self._self_pairs:
