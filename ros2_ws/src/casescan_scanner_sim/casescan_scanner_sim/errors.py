@@ -3,10 +3,9 @@
 Every error the simulator raises on bad input derives from :class:`SimError`, so a node can
 catch one class and answer ``success=false`` with the message. Add new classes here.
 A bad cell description raises ``casescan_planner.errors.CellError`` (the description lives in
-the planner core); it is re-exported here while modules being changed elsewhere import it
-from this module.
+the planner core). This module imports nothing: the bootstrap imports it with the
+simulator's source alone on the path to build the native kernel.
 """
-from casescan_planner.errors import CellError  # noqa: F401
 
 
 class SimError(Exception):
