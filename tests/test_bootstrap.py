@@ -106,3 +106,47 @@ def test_broken_venv_is_rebuilt(tmp_path: Path) -> None:
     assert not (venv / 'leftover.txt').exists()
     assert _run('--check', env=env).returncode == 0
     shutil.rmtree(venv)
+
+
+# ------------------------------------------------------------ fallback interface packages
+def _colcon_paths(ament_prefix_path: str) -> list[str]:
+    result = _run('--colcon-paths', env={'CASESCAN_USE_SYSTEM_ROS': '0',
+                                         'AMENT_PREFIX_PATH': ament_prefix_path})
+    assert result.returncode == 0, result.stderr
+    return result.stdout.split()
+
+
+def test_tf2_msgs_fallback_built_when_the_underlay_lacks_it() -> None:
+    """The wheels have no tf2_msgs: the build adds ros2_ws/fallback/tf2_msgs."""
+    assert _colcon_paths('') == ['.', 'fallback/tf2_msgs']
+    # this workspace's own install of the fallback is not an underlay
+    own = ROOT / 'ros2_ws' / 'install' / 'tf2_msgs'
+    assert _colcon_paths(str(own)) == ['.', 'fallback/tf2_msgs']
+
+
+def test_tf2_msgs_fallback_skipped_when_the_underlay_has_it(tmp_path: Path) -> None:
+    """A ROS 2 install with tf2_msgs (e.g. /opt/ros/jazzy): its package is used, not ours."""
+    prefix = tmp_path / 'opt' / 'ros' / 'jazzy'
+    (prefix / 'share' / 'tf2_msgs').mkdir(parents=True)
+    (prefix / 'share' / 'tf2_msgs' / 'package.xml').write_text('<package/>\n')
+    assert _colcon_paths(str(prefix)) == ['.']
+    assert _colcon_paths(f'{tmp_path / "other"}:{prefix}') == ['.']
+
+
+def test_plain_colcon_build_never_sees_the_fallback() -> None:
+    """ros2_ws/fallback has a COLCON_IGNORE: `colcon build` in ros2_ws (a full ROS 2 user's
+    command) does not overlay the system tf2_msgs; the bootstrap's explicit base path does."""
+    colcon = shutil.which('colcon')
+    if colcon is None:
+        pytest.skip('colcon is not installed')
+    ws = ROOT / 'ros2_ws'
+
+    def names(*args: str) -> set[str]:
+        out = subprocess.run([colcon, 'list', '--names-only', *args], cwd=ws,
+                             capture_output=True, text=True, timeout=60)
+        assert out.returncode == 0, out.stderr
+        return set(out.stdout.split())
+
+    assert 'tf2_msgs' not in names()
+    assert 'casescan_msgs' in names()
+    assert 'tf2_msgs' in names('--base-paths', '.', 'fallback/tf2_msgs')

@@ -18,7 +18,7 @@ ROS_KEYS = {'rclpy', 'launch', 'launch_ros', 'ros2bag', 'rosbag2_storage_mcap', 
             'rosidl_default_runtime', 'ament_cmake', 'ament_python', 'ament_lint_auto',
             'ament_lint_common', 'ament_flake8', 'ament_pep257', 'ament_copyright',
             'ament_index_python', 'rcl_interfaces', 'tf2_ros', 'urdf', 'xacro',
-            'robot_state_publisher', 'rosidl_interface_packages'}
+            'robot_state_publisher', 'rosidl_interface_packages', 'tf2_msgs'}
 APT_KEYS = {'python3-numpy', 'python3-scipy', 'python3-matplotlib', 'python3-yaml',
             'python3-pytest', 'python3-lxml', 'python3-pymodbus', 'python3-pil'}
 

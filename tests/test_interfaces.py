@@ -125,3 +125,20 @@ def test_constants_upper_case_fields_lower_snake() -> None:
                 assert re.fullmatch(r'[A-Z][A-Z0-9_]*', name), f'{path.name}: {name}'
             else:
                 assert re.fullmatch(r'[a-z][a-z0-9_]*', name), f'{path.name}: {name}'
+
+
+def test_tf2_msgs_is_the_standard_type() -> None:
+    """tf2_msgs/msg/TFMessage (ours from ros2_ws/fallback, or the system's) has the type hash
+    of ROS 2 Jazzy's definition (rosbags' Jazzy typestore is the independent reference)."""
+    import json
+
+    from ament_index_python.packages import get_package_share_directory
+    from rosbags.typesys import Stores, get_typestore
+    from tf2_msgs.msg import TFMessage
+
+    share = Path(get_package_share_directory('tf2_msgs'))
+    built = json.loads((share / 'msg' / 'TFMessage.json').read_text())
+    reference = get_typestore(Stores.ROS2_JAZZY).hash_rihs01('tf2_msgs/msg/TFMessage')
+    assert built['type_hashes'][0]['hash_string'] == reference
+    assert TFMessage.get_fields_and_field_types() == {
+        'transforms': 'sequence<geometry_msgs/TransformStamped>'}

@@ -22,6 +22,8 @@ JAZZY_ROS_PACKAGES = {
     'rosgraph_msgs', 'builtin_interfaces', 'rosidl_default_generators',
     'rosidl_default_runtime', 'launch', 'launch_ros', 'ros2bag', 'rosbag2_storage_mcap',
     'ament_flake8', 'ament_pep257', 'ament_cmake', 'ament_index_python', 'rcl_interfaces',
+    # in Jazzy (geometry2); on the PyPI wheels built from ros2_ws/fallback/tf2_msgs
+    'tf2_msgs',
 }
 ROSDEP_SYSTEM_KEYS = {
     'python3-numpy', 'python3-scipy', 'python3-trimesh-pip', 'python3-pybullet-pip',

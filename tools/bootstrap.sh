@@ -9,6 +9,9 @@
 #   CASESCAN_VENV   where the venv lives (default: <repo>/.venv)
 #   CASESCAN_PYTHON interpreter to make it with (default: python3.11)
 #   CASESCAN_USE_SYSTEM_ROS=0 ignore /opt/ros/jazzy even when present
+# Options: --check (report whether the venv is usable), --venv-only (no colcon build),
+#   --colcon-paths (print the colcon base paths of the build: the workspace plus the
+#   ros2_ws/fallback packages the underlay lacks, e.g. tf2_msgs on the PyPI wheels)
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -104,12 +107,57 @@ make_venv() {
   lock_hash > "$VENV/.casescan-stamp"
 }
 
+# Interface packages of ROS 2 that the PyPI wheels lack; ros2_ws/fallback/<pkg> provides each
+# with the same definitions. Built only when no prefix of the underlay has the package, so a
+# full ROS 2 install keeps its own (ros2_ws/fallback has a COLCON_IGNORE: a plain colcon build
+# never sees them).
+FALLBACK_PACKAGES="tf2_msgs"
+
+underlay_has() {
+  # Whether a prefix of AMENT_PREFIX_PATH, other than this workspace's install, holds package $1.
+  local prefix
+  local IFS=:
+  for prefix in ${AMENT_PREFIX_PATH:-}; do
+    case "$prefix" in "$ROOT/ros2_ws/install"|"$ROOT/ros2_ws/install/"*|"") continue ;; esac
+    [ -f "$prefix/share/$1/package.xml" ] && return 0
+  done
+  return 1
+}
+
+colcon_base_paths() {
+  # The colcon --base-paths: the workspace, plus every fallback package the underlay lacks.
+  local pkg paths="."
+  for pkg in $FALLBACK_PACKAGES; do
+    underlay_has "$pkg" || paths="$paths fallback/$pkg"
+  done
+  echo "$paths"
+}
+
+drop_stale_fallbacks() {
+  # A fallback built earlier would shadow the underlay's package that exists now: remove it.
+  local pkg
+  for pkg in $FALLBACK_PACKAGES; do
+    case " $1 " in *" fallback/$pkg "*) continue ;; esac
+    if [ -e "$ROOT/ros2_ws/install/$pkg" ] || [ -e "$ROOT/ros2_ws/build/$pkg" ]; then
+      say "$pkg: the underlay has it now; removing the fallback build"
+      rm -rf "${ROOT:?}/ros2_ws/install/$pkg" "${ROOT:?}/ros2_ws/build/$pkg"
+    fi
+  done
+}
+
 main() {
   check_tools
   if [ "${1:-}" = "--check" ]; then
     # Report only: exit 0 when the venv is usable, 3 when it would be rebuilt.
     if venv_ok; then say "venv ok ($VENV)"; exit 0; fi
     say "venv $VENV is $VENV_PROBLEM: make build rebuilds it"; exit 3
+  fi
+  if [ "${1:-}" = "--colcon-paths" ]; then
+    # Report only: the colcon base paths a build would use (fallback packages included).
+    # shellcheck source=/dev/null
+    source "$ROOT/tools/env.sh"
+    colcon_base_paths
+    exit 0
   fi
   if venv_ok; then
     say "venv up to date ($VENV)"
@@ -120,9 +168,14 @@ main() {
   [ "${1:-}" = "--venv-only" ] && return 0
   # shellcheck source=/dev/null
   source "$ROOT/tools/env.sh"
+  local base_paths
+  base_paths="$(colcon_base_paths)"
+  drop_stale_fallbacks "$base_paths"
   cd "$ROOT/ros2_ws"
-  say "colcon build"
+  say "colcon build (base paths: $base_paths)"
+  # shellcheck disable=SC2086  # the base paths are words
   colcon --log-base log build --symlink-install --event-handlers console_direct- \
+    --base-paths $base_paths \
     --cmake-args -DBUILD_TESTING=OFF -DPython3_EXECUTABLE="$VENV/bin/python" \
     > "$ROOT/ros2_ws/log/last_build_output.txt" 2>&1 \
     || { tail -n 40 "$ROOT/ros2_ws/log/last_build_output.txt" >&2; die "colcon build failed" \

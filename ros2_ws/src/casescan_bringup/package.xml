@@ -17,6 +17,7 @@
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>tf2_msgs</exec_depend>
   <exec_depend>casescan_msgs</exec_depend>
   <exec_depend>casescan_planner</exec_depend>
   <exec_depend>casescan_scanner_sim</exec_depend>

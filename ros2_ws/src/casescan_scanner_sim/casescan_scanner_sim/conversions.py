@@ -10,19 +10,24 @@ Poses are scanner poses in the workpiece frame (``(4, 4)`` transforms in the cor
 from __future__ import annotations
 
 import array
+import struct
 from typing import Any, Optional, Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Time
 from casescan_msgs.action import ExecuteScan
 from casescan_msgs.msg import ScanProgress
-from geometry_msgs.msg import Pose, PoseStamped
+from geometry_msgs.msg import Pose, PoseStamped, TransformStamped
+from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, PointCloud2, PointField
+from std_msgs.msg import String
+from tf2_msgs.msg import TFMessage
 
 from casescan_planner.core import transforms as tf
 from casescan_scanner_sim.core import executor as ex
 from casescan_scanner_sim.core import pointcloud as pc
+from casescan_scanner_sim.core.scene import FrameTransform
 
 #: ScanProgress state of each executor outcome.
 PROGRESS_STATE = {ex.RUNNING: ScanProgress.STATE_RUNNING,
@@ -165,3 +170,99 @@ def result_msg(stats: ex.ExecutionStats, wall_duration: float,
     res.tracked_fraction = float(stats.tracked_fraction)
     res.protective_stops = int(stats.protective_stops)
     return res
+
+
+# ----------------------------------------------------------------------------- the scene
+def transform_stamped_msg(transform: FrameTransform, stamp: Time) -> TransformStamped:
+    """``geometry_msgs/TransformStamped`` of a frame-tree transform (parent <- child)."""
+    msg = TransformStamped()
+    msg.header.stamp = stamp
+    msg.header.frame_id = transform.parent
+    msg.child_frame_id = transform.child
+    p, q = transform.translation_quat()
+    t = msg.transform
+    t.translation.x, t.translation.y, t.translation.z = (float(v) for v in p)
+    t.rotation.x, t.rotation.y, t.rotation.z, t.rotation.w = (float(v) for v in q)
+    return msg
+
+
+def tf_msg(transforms: Sequence[FrameTransform], stamp: Time) -> TFMessage:
+    """``tf2_msgs/TFMessage`` of transforms, all with one stamp (e.g. ``/tf_static``)."""
+    return TFMessage(transforms=[transform_stamped_msg(t, stamp) for t in transforms])
+
+
+def robot_description_msg(urdf: str) -> String:
+    """``std_msgs/String`` holding the URDF (the ``robot_description`` topic)."""
+    return String(data=urdf)
+
+
+class TfEncoder:
+    """Serialized ``tf2_msgs/TFMessage`` (CDR) of a fixed list of moving frames.
+
+    The simulator publishes ``/tf`` at the state rate, up to thousands of times a second of
+    wall time at ``time_scale`` 0. Filling a TFMessage of seven TransformStamped and letting
+    rclpy convert it costs about 25 times what :meth:`encode` does: the message is
+    serialized once with sentinel values, the byte offsets of every stamp and every
+    translation/rotation block are located, and each call writes the new numbers into a
+    copy of those bytes (published with ``Publisher.publish(bytes)``). Frame ids and layout
+    are those of rclpy's own serialization, so the bytes decode as the message would.
+
+    :param frames: ``(parent, child)`` per transform, in the order of the values.
+    :raises ValueError: when a sentinel cannot be located exactly once (never expected).
+    """
+
+    _SEC, _NSEC, _VALUE = 0x5A5A0000, 0x3C3C0000, 123456.0
+
+    def __init__(self, frames: Sequence[tuple]) -> None:
+        """Serialize the sentinel message and locate its fields."""
+        self.frames = [(str(a), str(b)) for a, b in frames]
+        msg = TFMessage()
+        for i, (parent, child) in enumerate(self.frames):
+            t = TransformStamped()
+            t.header.frame_id, t.child_frame_id = parent, child
+            t.header.stamp = Time(sec=self._SEC + i, nanosec=self._NSEC + i)
+            v = [self._sentinel(i, j) for j in range(7)]
+            tr, rot = t.transform.translation, t.transform.rotation
+            tr.x, tr.y, tr.z, rot.x, rot.y, rot.z, rot.w = v
+            msg.transforms.append(t)
+        blob = bytes(serialize_message(msg))
+        self._stamps: list = []
+        self._values: list = []
+        for i in range(len(self.frames)):
+            stamp = struct.pack('<iI', self._SEC + i, self._NSEC + i)
+            values = np.array([self._sentinel(i, j) for j in range(7)], '<f8').tobytes()
+            for key, out in ((stamp, self._stamps), (values, self._values)):
+                if blob.count(key) != 1:
+                    raise ValueError(f'TfEncoder: cannot locate transform {i} in the '
+                                     'serialized message')
+                out.append(blob.index(key))
+        self._template = blob
+
+    @classmethod
+    def _sentinel(cls, i: int, j: int) -> float:
+        return cls._VALUE + 0.015625 * (7 * i + j)
+
+    def encode(self, seconds: float, translations: np.ndarray, quats: np.ndarray) -> bytes:
+        """Return the serialized TFMessage of one state.
+
+        :param seconds: stamp of every transform, s (>= 0).
+        :param translations: ``(K, 3)`` m, one row per frame pair.
+        :param quats: ``(K, 4)`` (x, y, z, w).
+        :returns: CDR bytes of ``tf2_msgs/msg/TFMessage``.
+        """
+        buf = bytearray(self._template)
+        ns = int(round(max(seconds, 0.0) * 1e9))
+        stamp = struct.pack('<iI', ns // 1_000_000_000, ns % 1_000_000_000)
+        values = np.concatenate((translations, quats), axis=1)
+        if values.shape != (len(self.frames), 7):
+            raise ValueError(f'TfEncoder: values of shape {values.shape} for '
+                             f'{len(self.frames)} frame pairs (K, 3) + (K, 4)')
+        rows = values.astype('<f8', copy=False).tobytes()
+        for i, (s_off, v_off) in enumerate(zip(self._stamps, self._values)):
+            buf[s_off:s_off + 8] = stamp
+            buf[v_off:v_off + 56] = rows[56 * i:56 * (i + 1)]
+        return bytes(buf)
+
+    def decode(self, data: bytes) -> TFMessage:
+        """Return the message of serialized bytes (tests, debugging)."""
+        return deserialize_message(data, TFMessage)

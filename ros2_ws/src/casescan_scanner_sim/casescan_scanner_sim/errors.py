@@ -20,6 +20,10 @@ class WorldError(SimError):
     """Failure to build or use the PyBullet world (missing URDF, bad mesh, closed world)."""
 
 
+class SceneError(SimError):
+    """A robot description or frame set that cannot form the cell's frame tree."""
+
+
 class RayCastError(SimError):
     """A mesh cannot be put into a ray-casting scene (no faces, bad shapes, bad indices)."""
 

@@ -4,8 +4,13 @@ Thin wrapper over :mod:`casescan_scanner_sim.core`: parameters, topics, the
 ``execute_scan`` action and the ``sim/snapshot`` service. The simulation loop runs inside
 the action's execute callback (a thread of the multi-threaded executor), so
 subscriptions, services and cancel requests stay responsive; every topic is published from
-that loop while a goal runs, and from one idle timer otherwise (a lock guards the shared
+that loop while a goal runs, and from one idle thread otherwise (a lock guards the shared
 heartbeat and clock publishers).
+
+The cell as a frame tree (:mod:`casescan_scanner_sim.core.scene`): ``/tf_static`` and
+``robot_description`` (latched) whenever the cell or the frame parameters change, ``/tf``
+(robot links and positioner base -> workpiece) with every ``joint_states`` message and once
+a second while idle.
 """
 from __future__ import annotations
 
@@ -28,8 +33,9 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, PointCloud2
-from std_msgs.msg import Bool
+from std_msgs.msg import Bool, String
 from std_srvs.srv import Trigger
+from tf2_msgs.msg import TFMessage
 
 from casescan_common.core.params import ParamSpec
 from casescan_common.node import run_node
@@ -44,9 +50,10 @@ from casescan_planner.errors import CellError, PlannerError
 from casescan_scanner_sim import conversions as cv
 from casescan_scanner_sim.core import executor as ex
 from casescan_scanner_sim.core import motion as mo
-from casescan_scanner_sim.core.robot_model import JOINT_NAMES
+from casescan_scanner_sim.core.robot_model import JOINT_NAMES, build_urdf
+from casescan_scanner_sim.core.scene import CellScene, SceneFrames
 from casescan_scanner_sim.core.tracker import TrackerModel
-from casescan_scanner_sim.errors import SimError
+from casescan_scanner_sim.errors import SceneError, SimError
 
 NODE_NAME = 'casescan_scanner_sim'
 #: Defaults of the casing.* parameters and the largest point_rate: the paper's casing and
@@ -60,6 +67,11 @@ IDLE_PERIOD = 0.05
 
 #: Parameters that need the world (casing mesh, cell, tracker) to be rebuilt.
 _WORLD_PREFIXES = ('casing.', 'cell_file', 'tracker.')
+#: Parameters of the frame tree (/tf_static, robot_description; rebuilt at once when idle).
+_SCENE_PREFIXES = ('cell_file', 'frames.')
+_SCENE_NAMES = ('frame_id',)
+#: Wall period of /tf while idle (the last state), so viewers show the cell between goals, s.
+IDLE_TF_PERIOD = 1.0
 
 
 def _parameter_table() -> Tuple[ParamSpec, ...]:
@@ -100,7 +112,18 @@ def _parameter_table() -> Tuple[ParamSpec, ...]:
     fl('collision_margin', 0.005, 0.0, 0.5, 'collision clearance margin, m')
     it('collision_stride', 6, 1, 10000, 'collision check every N frames (and at '
        'every segment end)')
-    other('frame_id', 'workpiece', 'frame of points, scanner_pose and plans')
+    other('frame_id', 'workpiece', 'frame of points, scanner_pose and plans (the workpiece '
+          'frame of /tf)')
+    other('frames.world', 'world', 'fixed frame of the cell: /tf_static parent of the robot '
+          'base, the positioner base and the tracker')
+    other('frames.positioner', 'positioner_base', 'frame of the positioner base (/tf_static); '
+          'its child on /tf is the workpiece (turntable yaw)')
+    other('frames.tracker', 'tracker', 'frame of the optical tracker (/tf_static)')
+    other('frames.robot_prefix', '', 'prefix of the robot link frames on /tf and /tf_static '
+          "(as robot_state_publisher's frame_prefix, e.g. 'robot1/'); '' = the URDF link names")
+    other('publish_tf', True, 'publish /tf at the state rate (robot links from the joint '
+          'values, positioner base -> workpiece from the turntable yaw); /tf_static and '
+          'robot_description are published in any case')
     fl('heartbeat_rate', 10.0, 1.0, 100.0, 'robot heartbeat messages per second, Hz')
     fl('heartbeat_stall_limit', 3.0, 0.1, 60.0,
        'the heartbeat stops when the simulation loop made no progress for this long, s '
@@ -189,6 +212,17 @@ class ScannerSimNode(Node):
         self._pub_pstop = self.create_publisher(Bool, 'io/robot/protective_stop', reliable)
         self._pub_hb = self.create_publisher(Bool, 'io/robot/heartbeat', reliable)
         self._pub_tracking = self.create_publisher(Bool, 'io/tracker/tracking', reliable)
+        # the scene, with the QoS of tf2_ros' broadcasters and robot_state_publisher
+        self._pub_tf = self.create_publisher(TFMessage, '/tf', QoSProfile(
+            depth=100, reliability=ReliabilityPolicy.RELIABLE))
+        self._pub_tf_static = self.create_publisher(TFMessage, '/tf_static', latched)
+        self._pub_description = self.create_publisher(String, 'robot_description', latched)
+        self._scene: Optional[CellScene] = None
+        self._tf_encoder: Optional[cv.TfEncoder] = None
+        self._scene_dirty = True
+        self._state_q = np.zeros(len(JOINT_NAMES))
+        self._state_yaw = 0.0
+        self._tf_wall = 0.0
         self._outputs: dict = {}
 
         self.create_subscription(ScanPlan, 'scan_plan', self._on_plan, latched,
@@ -215,6 +249,7 @@ class ScannerSimNode(Node):
         self._loop_wall = time.monotonic()
         self._hb_thread = threading.Thread(target=self._clock_worker, daemon=True,
                                            name='cell_clock')
+        self._build_scene()
         self._hb_thread.start()
         self._build_sim()
         self._set_outputs(program_running=False, scan_active=False, protective_stop=False,
@@ -231,7 +266,7 @@ class ScannerSimNode(Node):
 
     def _on_set_parameters(self, params: List[Parameter]) -> SetParametersResult:
         """Validate parameter changes (ranges are enforced by the descriptors)."""
-        world_change = False
+        world_change = scene_change = False
         for p in params:
             v = p.value
             if p.name == 'trigger_source' and v not in TRIGGER_SOURCES:
@@ -263,6 +298,17 @@ class ScannerSimNode(Node):
                     return SetParametersResult(successful=False,
                                                reason=f'{p.name} cannot change during a scan')
                 world_change = True
+            if p.name.startswith(_SCENE_PREFIXES) or p.name in _SCENE_NAMES:
+                if self._busy:
+                    return SetParametersResult(successful=False,
+                                               reason=f'{p.name} cannot change during a scan')
+                scene_change = True
+        if scene_change:
+            try:
+                self._scene_frames({p.name: p.value for p in params})
+            except SceneError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+            self._scene_dirty = True
         if world_change:
             self._world_dirty = True
         return SetParametersResult(successful=True)
@@ -274,6 +320,58 @@ class ScannerSimNode(Node):
         :raises CellError: on a bad file (at start; a set of a bad file is refused).
         """
         return cell_or_default(str(self._p('cell_file')))
+
+    def _scene_frames(self, changes: Optional[dict] = None) -> SceneFrames:
+        """Frame ids from the parameters (``changes``: values about to be set).
+
+        :raises SceneError: on a bad frame id.
+        """
+        values = {name: self._p(name) for name in ('frames.world', 'frames.positioner',
+                                                   'frames.tracker', 'frames.robot_prefix',
+                                                   'frame_id')}
+        values.update({k: v for k, v in (changes or {}).items() if k in values})
+        return SceneFrames(world=str(values['frames.world']),
+                           positioner=str(values['frames.positioner']),
+                           tracker=str(values['frames.tracker']),
+                           workpiece=str(values['frame_id']),
+                           robot_prefix=str(values['frames.robot_prefix']))
+
+    def _build_scene(self) -> None:
+        """(Re)build the frame tree; publish /tf_static, robot_description and the state.
+
+        The robot description is the URDF the simulated world loads
+        (:func:`~casescan_scanner_sim.core.robot_model.build_urdf` of the cell's mount).
+        """
+        self._scene_dirty = False
+        try:
+            layout = self._layout()
+            scene = CellScene(layout, build_urdf(layout.scanner_mount), self._scene_frames())
+            if scene.joint_names != tuple(JOINT_NAMES):
+                raise SceneError(f'robot description joints {scene.joint_names} are not the '
+                                 f'joints of the kinematics {tuple(JOINT_NAMES)}')
+        except (SimError, ValueError) as exc:
+            self.get_logger().error(f'cannot build the frame tree (/tf): {exc}')
+            return
+        encoder = cv.TfEncoder(scene.dynamic_frames())
+        stamp = cv.time_msg(self._clock_s)
+        with self._pub_lock:
+            self._scene, self._tf_encoder = scene, encoder
+            self._state_yaw = float(layout.yaw) if self._sim is None else self._state_yaw
+            self._publish(self._pub_description, cv.robot_description_msg(scene.urdf))
+            self._publish(self._pub_tf_static, cv.tf_msg(scene.static_transforms(), stamp))
+        self._publish_state_tf(self._clock_s)
+
+    def _publish_state_tf(self, stamp_s: float, q: Optional[np.ndarray] = None,
+                          yaw: Optional[float] = None) -> None:
+        """Publish /tf of a state (default: the last one), stamped ``stamp_s``."""
+        if q is not None:
+            self._state_q, self._state_yaw = q, float(yaw if yaw is not None else 0.0)
+        scene, encoder = self._scene, self._tf_encoder
+        if scene is None or encoder is None or not bool(self._p('publish_tf')):
+            return
+        self._tf_wall = time.monotonic()
+        trans, quats = scene.dynamic(self._state_q, self._state_yaw)
+        self._publish(self._pub_tf, encoder.encode(stamp_s, trans, quats))
 
     def _build_sim(self) -> bool:
         """(Re)build the casing mesh, world, laser and tracker from the parameters.
@@ -473,6 +571,9 @@ class ScannerSimNode(Node):
     def _idle_tick(self) -> None:
         """Idle: /clock, heartbeat at heartbeat_rate of the clock, sim/status at 10 Hz (wall).
 
+        Also the frame tree: rebuilt (and /tf_static republished) after a parameter change,
+        and /tf of the last state every :data:`IDLE_TF_PERIOD`.
+
         The idle clock runs at ``time_scale`` (real time for 0); the heartbeat follows that
         clock so an io node on ``use_sim_time`` sees it at ``heartbeat_rate``.
         """
@@ -491,6 +592,11 @@ class ScannerSimNode(Node):
         if self._clock_s - self._hb_sim >= 1.0 / float(self._p('heartbeat_rate')) - 1e-6:
             self._hb_sim = self._clock_s
             self._heartbeat()
+        if self._scene_dirty:
+            self._build_scene()
+        elif now - self._tf_wall >= IDLE_TF_PERIOD:
+            with self._pub_lock:
+                self._publish_state_tf(self._clock_s)
         if now - self._status_wall < 0.1:
             return
         self._status_wall = now
@@ -663,6 +769,7 @@ class ScannerSimNode(Node):
                                       cv.pose_stamped_msg(fr.measured_pose, frame_id, stamp))
                     self._publish(self._pub_joints, cv.joint_state_msg(fr.joints, JOINT_NAMES,
                                                                        stamp))
+                    self._publish_state_tf(stamp_s, fr.joints, fr.yaw)
             self._set_outputs(program_running=fr.program_running, scan_active=fr.scan_active,
                               protective_stop=fr.protective_stop, tracking=fr.tracked)
             if fr.heartbeat is not None:

@@ -182,3 +182,104 @@ def test_cell_file_bad_at_start_then_refused_then_good(launch_node, ros_node, tm
     res = ros_node.wait_future(handle.get_result_async(), 60.0).result
     assert res.success, res.message
     assert proc.running() and proc.stop(signal.SIGTERM) == 0
+
+
+def _matrix(t):
+    """(4, 4) of a geometry_msgs/Transform."""
+    tr, rot = t.translation, t.rotation
+    return tf.pose_matrix((tr.x, tr.y, tr.z), (rot.x, rot.y, rot.z, rot.w))
+
+
+def _lookup(static, dynamic, root, frame):
+    """root <- frame by walking child -> parent through the static and one dynamic message."""
+    edges = {t.child_frame_id: t for t in list(static.transforms) + list(dynamic.transforms)}
+    T = np.eye(4)
+    while frame != root:
+        t = edges[frame]
+        T = _matrix(t.transform) @ T
+        frame = t.header.frame_id
+    return T
+
+
+def test_scene_on_tf_matches_the_scanner_pose(launch_node, ros_node):
+    """/tf_static + /tf composed (world -> ... -> tool0 -> scanner and world -> positioner ->
+    workpiece) give every scanner_pose of the run (noise off: exactly); frame names follow
+    the frames.* parameters; robot_description is the URDF of the simulated robot."""
+    from casescan_msgs.action import ExecuteScan
+    from casescan_msgs.msg import ScanPlan
+    from geometry_msgs.msg import PoseStamped
+    from rcl_interfaces.msg import Parameter as ParameterMsg
+    from rcl_interfaces.msg import ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.action import ActionClient
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import String
+    from tf2_msgs.msg import TFMessage
+
+    from casescan_scanner_sim.core.robot_model import DEFAULT_SCANNER_MOUNT, build_urdf
+
+    sim = launch_node('casescan_scanner_sim', 'scanner_sim_node',
+                      params={'trigger_source': 'plan', 'time_scale': 0.0, 'noise': False,
+                              'point_rate': 2000.0, 'casing.with_features': False,
+                              'frames.world': 'cell', 'frames.robot_prefix': 'r1/'})
+    sim.wait_for_node('/casescan_scanner_sim', 30.0)
+    node = ros_node.node
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    static, tfs, poses, joints, description = [], [], [], [], []
+    node.create_subscription(TFMessage, '/tf_static', static.append, latched)
+    node.create_subscription(TFMessage, '/tf', tfs.append, 1000)
+    node.create_subscription(String, 'robot_description', description.append, latched)
+    node.create_subscription(PoseStamped, 'scanner_pose', poses.append, 1000)
+    node.create_subscription(JointState, 'joint_states', joints.append, 1000)
+    assert ros_node.spin_until(lambda: static and description and tfs, 15.0)
+    assert description[-1].data == build_urdf(DEFAULT_SCANNER_MOUNT)
+    pairs = {(t.header.frame_id, t.child_frame_id) for t in static[-1].transforms}
+    assert {('cell', 'r1/base_link'), ('cell', 'positioner_base'), ('cell', 'tracker'),
+            ('r1/tool0', 'r1/scanner')} <= pairs
+
+    pub = node.create_publisher(ScanPlan, 'scan_plan', latched)
+    pub.publish(_plan_msg())
+    client = ActionClient(node, ExecuteScan, 'execute_scan')
+    assert ros_node.spin_until(client.server_is_ready, 15.0)
+    ros_node.spin_for(1.0)
+    idle = len(tfs)
+    handle, _ = _goal(ros_node, client)
+    res = ros_node.wait_future(handle.get_result_async(), 60.0).result
+    assert res.success, res.message
+    assert ros_node.spin_until(lambda: len(joints) >= 10 and len(poses) >= 10, 10.0)
+    ros_node.spin_for(0.5)
+
+    def stamp(m):
+        return (m.header.stamp.sec, m.header.stamp.nanosec)
+
+    by_stamp = {stamp(m.transforms[0]): m for m in tfs[idle:]}
+    assert {stamp(j) for j in joints} <= set(by_stamp)
+    checked = 0
+    for pose in poses:
+        dyn = by_stamp[stamp(pose)]
+        W = _lookup(static[-1], dyn, 'cell', 'workpiece')
+        T = _lookup(static[-1], dyn, 'cell', 'r1/scanner')
+        p = pose.pose
+        measured = tf.pose_matrix((p.position.x, p.position.y, p.position.z),
+                                  (p.orientation.x, p.orientation.y, p.orientation.z,
+                                   p.orientation.w))
+        assert np.allclose(np.linalg.inv(W) @ T, measured, atol=1e-7)
+        checked += 1
+    assert checked >= 10
+
+    # frame names are parameters: a bad one is refused, a good one republishes /tf_static
+    params = node.create_client(SetParameters, '/casescan_scanner_sim/set_parameters')
+
+    def set_world(name):
+        value = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=name)
+        req = SetParameters.Request(parameters=[ParameterMsg(name='frames.world', value=value)])
+        return ros_node.call(params, req).results[0]
+
+    assert not set_world('/cell').successful
+    assert set_world('floor').successful
+    assert ros_node.spin_until(lambda: any(t.header.frame_id == 'floor'
+                                           for t in static[-1].transforms), 10.0)
+    assert sim.stop(signal.SIGTERM) == 0
+    assert 'Traceback' not in sim.output()

@@ -81,6 +81,10 @@ SESSION_TOPICS: tuple[TopicSpec, ...] = (
     TopicSpec('io/events', 'casescan_msgs/msg/IoEvent', 'transient_local', depth=100),
     TopicSpec('io/scanner/trigger', 'std_msgs/msg/Bool', 'transient_local', depth=10),
     TopicSpec('/clock', 'rosgraph_msgs/msg/Clock', depth=100),
+    # the scene: the cell's frame tree and the URDF (RViz, Foxglove)
+    TopicSpec('/tf', 'tf2_msgs/msg/TFMessage', depth=500),
+    TopicSpec('/tf_static', 'tf2_msgs/msg/TFMessage', 'transient_local', depth=10),
+    TopicSpec('robot_description', 'std_msgs/msg/String', 'transient_local', depth=1),
 )
 
 

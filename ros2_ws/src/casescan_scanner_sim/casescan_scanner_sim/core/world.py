@@ -267,6 +267,8 @@ class SimWorld:
             self._tmpdir = tempfile.TemporaryDirectory(prefix='casescan_urdf_')
             path = Path(self._tmpdir.name) / 'robot.urdf'
             path.write_text(build_urdf(mount))
+        #: The URDF text loaded into PyBullet (the robot description of the scene, /tf).
+        self.urdf = path.read_text()
         pos, quat = tf.pose_from_matrix(self.layout.robot_base)
         body = p.loadURDF(str(path), basePosition=pos.tolist(), baseOrientation=quat.tolist(),
                           useFixedBase=True)
