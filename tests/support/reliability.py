@@ -317,6 +317,8 @@ def _eq(x: Any, y: Any) -> bool:
 
 #: String parameters whose value is free text (any string is valid): no bad string exists.
 FREE_TEXT = {'frame_id', 'snapshot_dir', 'modbus.host'}
+#: Strings that are frame ids (or a frame id prefix): a malformed id is a bad value.
+FRAME_PARAMS = {'frames.world', 'frames.positioner', 'frames.tracker', 'frames.robot_prefix'}
 #: Strings that are read as files: a missing file is a bad value.
 FILE_PARAMS = {'casing.mesh_file', 'cell_file'}
 #: Strings naming a file to write: a path in a missing directory is a bad value.
@@ -391,6 +393,9 @@ def bad_values(desc: Any, current: Any) -> list[BadValue]:
             out.append(BadValue('missing file', pvalue('string', '/nonexistent/casing.stl')))
         elif desc.name in OUTPUT_FILE_PARAMS:
             out.append(BadValue('unwritable path', pvalue('string', '/nonexistent/plan.mod')))
+        elif desc.name in FRAME_PARAMS:
+            out += [BadValue('frame id with a leading /', pvalue('string', '/world')),
+                    BadValue('frame id with a space', pvalue('string', 'a frame'))]
         elif desc.name not in FREE_TEXT and not desc.name.endswith('_file') \
                 and not desc.name.endswith('_dir'):
             out.append(BadValue('unknown choice', pvalue('string', 'no_such_choice')))
