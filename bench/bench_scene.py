@@ -26,7 +26,7 @@ from casescan_planner.core.plan import paper_options, plan_scan
 from casescan_planner.core.scanner import paper_scanner
 from casescan_scanner_sim import conversions as cv
 from casescan_scanner_sim.core import executor as ex
-from casescan_scanner_sim.core.cell import default_cell
+from casescan_planner.core.cell import default_cell
 from casescan_scanner_sim.core.kinematics import OPWKinematics
 from casescan_scanner_sim.core.laser import LaserScanner
 from casescan_scanner_sim.core.robot_model import JOINT_NAMES, build_urdf

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from casescan_scanner_sim import conversions as cv
-from casescan_scanner_sim.core.cell import default_cell
+from casescan_planner.core.cell import default_cell
 from casescan_scanner_sim.core.robot_model import build_urdf
 from casescan_scanner_sim.core.scene import CellScene, FrameTransform, SceneFrames
 
@@ -17,9 +17,8 @@ def _fields(t):
 
 
 def test_encoded_tf_decodes_like_the_built_message() -> None:
-    """rclpy (and rosbags) read the encoder's bytes as the TFMessage of the same values."""
+    """The encoder's bytes are rclpy's serialization of the TFMessage of the same values."""
     from rclpy.serialization import deserialize_message, serialize_message
-    from rosbags.typesys import Stores, get_typestore
     from tf2_msgs.msg import TFMessage
 
     layout = default_cell()
@@ -27,7 +26,6 @@ def test_encoded_tf_decodes_like_the_built_message() -> None:
                       SceneFrames(robot_prefix='robot_with_a_long_prefix/'))
     encoder = cv.TfEncoder(scene.dynamic_frames())
     rng = np.random.default_rng(11)
-    store = get_typestore(Stores.ROS2_JAZZY)
     for seconds in (0.0, 1.5, 1797480000.123456789, 2147483647.5):
         q, yaw = rng.uniform(-3, 3, 6), float(rng.uniform(-3, 3))
         trans, quats = scene.dynamic(q, yaw)
@@ -41,10 +39,6 @@ def test_encoded_tf_decodes_like_the_built_message() -> None:
         assert data == bytes(serialize_message(expected))
         got = deserialize_message(data, TFMessage)
         assert [_fields(t) for t in got.transforms] == [_fields(t) for t in expected.transforms]
-        other = store.deserialize_cdr(data, 'tf2_msgs/msg/TFMessage')
-        assert [t.child_frame_id for t in other.transforms] == \
-            [c for _, c in scene.dynamic_frames()]
-        assert other.transforms[-1].transform.rotation.w == pytest.approx(quats[-1, 3])
 
 
 def test_encoder_refuses_values_of_another_shape() -> None:

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from casescan_planner.core import transforms as tf
-from casescan_scanner_sim.core.cell import default_cell, look_at
+from casescan_planner.core.cell import default_cell, look_at
 from casescan_scanner_sim.core.kinematics import OPWKinematics
 from casescan_scanner_sim.core.robot_model import (IRB6700_LIMITS, angled_mount, build_urdf)
 from casescan_scanner_sim.core.scene import (CellScene, SceneFrames, compose_tree,
