@@ -21,6 +21,8 @@ import threading
 import time
 from typing import Any, List, Optional, Tuple
 
+import numpy as np
+
 from casescan_msgs.action import ExecuteScan
 from casescan_msgs.msg import IoState, ScanPlan, ScanProgress
 from geometry_msgs.msg import PoseStamped
