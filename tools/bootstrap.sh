@@ -182,7 +182,7 @@ main() {
          "see ros2_ws/log/last_build_output.txt"; }
   # the laser's native Embree kernel (compiled once per source and Embree library into
   # ~/.cache/casescan/native; the laser falls back to numpy/embreex without it)
-  PYTHONPATH="$ROOT/ros2_ws/src/casescan_scanner_sim:$ROOT/ros2_ws/src/casescan_planner:${PYTHONPATH:-}" \
+  PYTHONPATH="$ROOT/ros2_ws/src/casescan_scanner_sim:${PYTHONPATH:-}" \
     "$VENV/bin/python" -m casescan_scanner_sim.core.native > /dev/null \
     || die "building the native laser kernel failed" "see the compiler message above"
   say "native laser kernel built"

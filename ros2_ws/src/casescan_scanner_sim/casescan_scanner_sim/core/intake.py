@@ -56,7 +56,7 @@ def plan_refusal(plan: Any, cell: CellLayout, point_rate: float) -> str:
 
 
 def cell_note(plan: Any, cell: CellLayout) -> str:
-    """What the result says about the cell a plan ran in.
+    """Return what the result says about the cell a plan ran in.
 
     :param plan: the plan (accepted by :func:`plan_refusal`).
     :param cell: the simulator's cell.
