@@ -45,7 +45,9 @@ def _value_for(field_type: str, seed: int) -> Any:
         return seed % 2 == 0
     if base in ('float', 'double'):
         return 0.25 * (seed + 1)
-    if base in ('octet', 'uint8', 'char', 'byte'):
+    if base == 'octet':  # rclpy holds an octet as a one-byte bytes object
+        return bytes([(seed * 7 + 1) % 200])
+    if base in ('uint8', 'char', 'byte'):
         return (seed * 7 + 1) % 200
     if base.startswith(('int', 'uint')):
         return (seed * 13 + 2) % 30000

@@ -19,7 +19,7 @@ PYTHON_PACKAGES = [p for p in PACKAGES if (p / 'setup.py').exists()]
 
 JAZZY_ROS_PACKAGES = {
     'rclpy', 'std_msgs', 'geometry_msgs', 'sensor_msgs', 'visualization_msgs', 'std_srvs',
-    'rosgraph_msgs', 'builtin_interfaces', 'rosidl_default_generators',
+    'rosgraph_msgs', 'builtin_interfaces', 'rcl_interfaces', 'rosidl_default_generators',
     'rosidl_default_runtime', 'launch', 'launch_ros', 'ros2bag', 'rosbag2_storage_mcap',
     'ament_flake8', 'ament_pep257', 'ament_cmake', 'ament_index_python', 'rcl_interfaces',
     # in Jazzy (geometry2); on the PyPI wheels built from ros2_ws/fallback/tf2_msgs

@@ -37,7 +37,8 @@ class NodePage:
     :ivar package: ROS package.
     :ivar executable: executable name (``ros2 run <package> <executable>``; the page name).
     :ivar node: node name.
-    :ivar module: module with the ``PARAMETERS`` table.
+    :ivar module: module with the ``PARAMETERS`` table (and ``declared_parameters()`` when
+        the node declares more).
     :ivar params_file: the shipped params file in ``casescan_bringup/config/``, or ''.
     :ivar intro: what to know about the parameters beyond the table.
     """
@@ -81,7 +82,11 @@ PAGES = (
 
 def render(page: NodePage) -> str:
     """Return the Markdown of one page."""
-    specs = importlib.import_module(page.module).PARAMETERS
+    module = importlib.import_module(page.module)
+    # a node that also declares parameters of plug-ins (the planner's method options) lists
+    # them all in declared_parameters()
+    specs = module.declared_parameters() if hasattr(module, 'declared_parameters') \
+        else module.PARAMETERS
     config = None
     if page.params_file:
         data = yaml.safe_load((CONFIG / page.params_file).read_text()) or {}

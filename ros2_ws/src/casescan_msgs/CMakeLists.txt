@@ -5,6 +5,7 @@ find_package(ament_cmake REQUIRED)
 find_package(rosidl_default_generators REQUIRED)
 find_package(builtin_interfaces REQUIRED)
 find_package(geometry_msgs REQUIRED)
+find_package(rcl_interfaces REQUIRED)
 find_package(std_msgs REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
@@ -18,7 +19,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "srv/PlanScan.srv"
   "srv/InjectFault.srv"
   "action/ExecuteScan.action"
-  DEPENDENCIES builtin_interfaces geometry_msgs std_msgs
+  DEPENDENCIES builtin_interfaces geometry_msgs rcl_interfaces std_msgs
 )
 
 ament_export_dependencies(rosidl_default_runtime)

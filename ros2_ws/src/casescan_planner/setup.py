@@ -24,5 +24,12 @@ setup(
         "casings, overlap compensation, inner rings, robot program export, and the "
         "planner node."),
     license='Apache-2.0',
-    entry_points={'console_scripts': ['planner_node = casescan_planner.planner_node:main']},
+    entry_points={
+        'console_scripts': ['planner_node = casescan_planner.planner_node:main'],
+        # planning methods (casescan_planner.core.methods): name = method name
+        'casescan_planner.methods': [
+            'paper = casescan_planner.core.ring_methods:PaperMethod',
+            'model = casescan_planner.core.ring_methods:ModelMethod',
+        ],
+    },
 )

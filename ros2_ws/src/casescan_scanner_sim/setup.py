@@ -25,7 +25,14 @@ setup(
         "positioner, optical tracker and an Embree laser scanner, and the scanner_sim "
         "node."),
     license='Apache-2.0',
-    entry_points={'console_scripts': [
-        'scanner_sim_node = casescan_scanner_sim.scanner_sim_node:main',
-    ]},
+    entry_points={
+        'console_scripts': ['scanner_sim_node = casescan_scanner_sim.scanner_sim_node:main'],
+        # the planner's plug-ins (casescan_planner.core.methods)
+        'casescan_planner.methods': [
+            'optimized = casescan_scanner_sim.core.optimize:OptimizedMethod',
+        ],
+        'casescan_planner.cell_checks': [
+            'simulator = casescan_scanner_sim.core.cell_check:make_cell_check',
+        ],
+    },
 )

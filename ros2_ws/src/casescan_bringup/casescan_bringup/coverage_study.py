@@ -37,7 +37,7 @@ import yaml
 
 from casescan_planner.core.kinds import SURFACES
 from casescan_scanner_sim.core import coverage_estimate as ce
-from casescan_scanner_sim.core.cell_check import CellModels
+from casescan_scanner_sim.core.cell_check import SimCellCheck
 from casescan_scanner_sim.core.motion import program_duration
 from casescan_scanner_sim.core.occlusion import RingOcclusion, ring_occlusion, \
     tracker_in_workpiece
@@ -110,14 +110,13 @@ def evaluate(name: str, plan: Any, yaw: np.ndarray, layout: Any, grid: ce.Surfac
     :param yaw: positioner yaw per pose, rad.
     :param layout: cell layout.
     :param grid: surface grid.
-    :param models: :class:`~casescan_scanner_sim.core.cell_check.CellModels`.
+    :param models: :class:`~casescan_scanner_sim.core.cell_check.SimCellCheck` of the layout.
     :param full: run the executor too.
     :param full_spacing: design-sample spacing of the executor's coverage, m.
     :returns: the row.
     """
     planned = replace(plan, positioner_yaw=np.asarray(yaw, dtype=float))
-    est = ce.estimate_coverage(planned, layout, grid, models.world, models.tracker,
-                               models.kin)
+    est = ce.estimate_coverage(planned, models, grid)
     levels = {s: w.level for s, w in est.walls.items()}
     excl = ce.line_of_sight_exclusion(grid, levels)
     for s, w in est.walls.items():
@@ -305,17 +304,16 @@ def tradeoff(configs: Sequence[Tuple[str, Dict[str, Any]]] = TRADEOFF_CONFIGS,
     layout = layout or default_cell()
     casing = casing or paper_casing(with_features=True)
     scanner = paper_scanner()
-    models = CellModels(casing, layout)
+    models = SimCellCheck(casing, layout)
     out: List[Dict[str, Any]] = []
     try:
         grid = ce.SurfaceGrid(casing, scanner, spacing=spacing)
         for label, overrides in configs:
             rep = op.OptimizeReport()
-            plan = op.optimize_plan(casing, scanner, layout, PlanOptions(surfaces='both'),
+            plan = op.optimize_plan(casing, scanner, models, PlanOptions(surfaces='both'),
                                     opts=replace(op.OptimizeOptions(), **overrides),
-                                    models=models, report=rep)
-            est = ce.estimate_coverage(plan, layout, grid, models.world, models.tracker,
-                                       models.kin)
+                                    report=rep)
+            est = ce.estimate_coverage(plan, models, grid)
             row: Dict[str, Any] = dict(
                 label=label, options=dict(overrides), path=float(plan.path_length),
                 postures=int(plan.posture_count), simulated=program_duration(plan),
@@ -451,15 +449,15 @@ def compare(full: bool = False, spacing: float = 0.002, layout: Any = None,
     layout = layout or default_cell()
     casing = casing or paper_casing(with_features=True)
     scanner = paper_scanner()
-    models = CellModels(casing, layout)
+    models = SimCellCheck(casing, layout)
     try:
         grid = ce.SurfaceGrid(casing, scanner, spacing=spacing)
         paper = plan_scan(casing, scanner, paper_options(4, surfaces='both'))
         model = plan_scan(casing, scanner, PlanOptions(method='model', surfaces='both'))
         t0 = time.time()
         rep = op.OptimizeReport()
-        opt = op.optimize_plan(casing, scanner, layout, PlanOptions(surfaces='both'),
-                               models=models, report=rep)
+        opt = op.optimize_plan(casing, scanner, models, PlanOptions(surfaces='both'),
+                               report=rep)
         t_opt = time.time() - t0
         rows = [
             evaluate('paper, casing fixed', paper, plan_yaw(paper, layout, 'fixed'), layout,

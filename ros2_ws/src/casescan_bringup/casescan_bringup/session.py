@@ -28,6 +28,7 @@ from typing import Any, Optional, Sequence
 from casescan_common.core.ros_args import ros_args
 from casescan_common.executables import ExecutableNotFound, executable_path
 from casescan_planner.core.kinds import SURFACE_CHOICES
+from casescan_planner.core.methods import method_names
 
 from .conversions import plan_request
 from .core.session_runs import RunLog, recorder_loss
@@ -404,7 +405,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument('--time-scale', type=float, default=None,
                    help='0 = as fast as possible, 1 = real time, k = k x real time')
     p.add_argument('--surfaces', choices=SURFACE_CHOICES, default=None)
-    p.add_argument('--method', choices=('paper', 'model', 'optimized'), default=None)
+    p.add_argument('--method', choices=method_names(), default=None,
+                   help='a registered planning method')
     p.add_argument('--casing', default=None, help='a casing of the config (small, paper)')
     p.add_argument('--start-index', type=int, default=None, help='first pose to run')
     p.add_argument('--no-report', action='store_true', help='record only, no report')

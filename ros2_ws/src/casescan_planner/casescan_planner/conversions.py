@@ -5,7 +5,7 @@ Every conversion fills every field of the message. SI units throughout.
 from __future__ import annotations
 
 import math
-from typing import Any, List, Optional, Sequence, Tuple
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
@@ -13,6 +13,8 @@ from casescan_msgs.msg import CasingGeometry, ScannerModel as ScannerModelMsg
 from casescan_msgs.msg import ScanPlan as ScanPlanMsg
 from casescan_msgs.msg import ScanRing
 from geometry_msgs.msg import Point, Pose, PoseArray, Quaternion, Vector3
+from rcl_interfaces.msg import ParameterType
+from rclpy.parameter import parameter_value_to_python
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -335,6 +337,27 @@ def options_from_request(request: object, current: PlanOptions) -> PlanOptions:
                        transfer_clearance=current.transfer_clearance,
                        min_inner_path_radius=current.min_inner_path_radius,
                        check_band=current.check_band)
+
+
+def method_options_from_request(params: Sequence[Any]) -> Dict[str, Any]:
+    """``PlanScan.Request.method_options`` -> ``{name: Python value}``.
+
+    :param params: ``rcl_interfaces/Parameter`` messages.
+    :returns: the values by name (checked against the method by the core).
+    :raises PlannerError: on an empty name, a value without a type or a name given twice.
+    """
+    out: Dict[str, Any] = {}
+    for p in params:
+        if not p.name:
+            raise PlannerError('method_options: every option needs a name')
+        if p.value.type == ParameterType.PARAMETER_NOT_SET:
+            raise PlannerError(f'method_options: option {p.name!r} has no value (set its '
+                               'ParameterValue type and value)')
+        if p.name in out:
+            raise PlannerError(f'method_options: option {p.name!r} is given twice')
+        value = parameter_value_to_python(p.value)
+        out[p.name] = list(value) if isinstance(value, (list, tuple)) else value
+    return out
 
 
 # ---------------------------------------------------------------- markers

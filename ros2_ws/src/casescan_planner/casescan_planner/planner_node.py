@@ -10,7 +10,14 @@ A ``plan_scan`` request with ``publish = true`` makes its plan the current one (
 the topics); the node's parameters are not changed by it. Request fields left at their
 zero/empty defaults take the node's current values: an all-zero ``casing`` (and no
 ``mesh_file``), an all-zero ``scanner``, ``method`` / ``surfaces`` '', ``speed`` 0 (then also
-``adjust_time``), empty ``deflection_angles``.
+``adjust_time``), empty ``deflection_angles``; options of the method that
+``method_options`` does not name take the node's ``<method>.<option>`` parameters.
+
+Planning methods are plug-ins (:mod:`casescan_planner.core.methods`): the node loads every
+registered method at start and declares each method option as a parameter
+``<method>.<option>`` from the option's declaration (type, unit, range); a set of an option
+of the current method replans, a set of another method's option is only validated.
+Methods that need a cell get the registered cell check of the default cell.
 """
 from __future__ import annotations
 
@@ -32,12 +39,16 @@ from casescan_common.node import run_node
 from casescan_common.params import declare_parameters
 
 from casescan_planner.conversions import (casing_from_msg, casing_msg_is_empty,
+                                          method_options_from_request,
                                           options_from_request, plan_markers,
                                           plan_to_msg, plan_to_pose_array, scanner_from_msg,
                                           scanner_msg_is_empty)
 from casescan_planner.core.casing import casing_from_parameters, casing_summary, paper_casing
 from casescan_planner.core.export import write_plan
 from casescan_planner.core.kinds import SURFACE_CHOICES
+from casescan_planner.core.method_options import MethodOptions, OptionSpec
+from casescan_planner.core.methods import (PlanMethod, get_method, method_names,
+                                           method_parameter_specs)
 from casescan_planner.core.plan import PlanOptions, ScanPlan, plan_scan
 from casescan_planner.core.scanner import ScannerModel, paper_scanner
 from casescan_planner.errors import PlannerError
@@ -80,8 +91,8 @@ PARAMETERS: Tuple[ParamSpec, ...] = (
     ParamSpec('motion.speed', _OPTIONS.speed, 'Linear scanning speed v, m/s', (0.0001, 2.0)),
     ParamSpec('motion.adjust_time', _OPTIONS.adjust_time,
               'Duration of one posture adjustment t, s', (0.0, 60.0)),
-    ParamSpec('plan.method', 'paper', "Planning method: 'paper' (gamma per ring), 'model' "
-              "(Eq. 10) or 'optimized' (tracker-aware, turntable indexing, default cell)"),
+    ParamSpec('plan.method', 'paper', 'Planning method: the name of a registered method '
+              "(entry points casescan_planner.methods; the node's log lists them at start)"),
     ParamSpec('plan.deflection_angles', list(_OPTIONS.deflection_angles),
               "Method 'paper': deflection angle per ring, rad"),
     ParamSpec('plan.deflection_margin', 0.0, "Method 'model': margin below gamma_max, rad",
@@ -96,6 +107,17 @@ PARAMETERS: Tuple[ParamSpec, ...] = (
 _DEFAULTS: Dict[str, Any] = {spec.name: spec.default for spec in PARAMETERS}
 
 
+def declared_parameters() -> Tuple[ParamSpec, ...]:
+    """Every parameter the node declares: :data:`PARAMETERS` and the options of the methods.
+
+    The method options (``<method>.<option>``) come from the registered methods' option
+    declarations (:func:`~casescan_planner.core.methods.method_parameter_specs`).
+
+    :raises PlannerError: when a registered method cannot be loaded.
+    """
+    return PARAMETERS + tuple(method_parameter_specs())
+
+
 def _qos() -> QoSProfile:
     """Return the latched QoS of the plan topics (reliable, transient local, depth 1)."""
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
@@ -103,10 +125,25 @@ def _qos() -> QoSProfile:
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
+def options_of(method: PlanMethod, values: Dict[str, Any]) -> MethodOptions:
+    """Return the options of ``method`` from parameter values (``<method>.<option>`` names).
+
+    :param method: the method.
+    :param values: parameter name -> value (other names are ignored).
+    :returns: the validated options.
+    :raises PlannerError: on a bad value.
+    """
+    prefix = method.name + '.'
+    names = {prefix + s.name for s in method.options_type.specs()}
+    return method.options_type.from_values({k: v for k, v in values.items() if k in names},
+                                           prefix=prefix)
+
+
 def plan_from_values(values: Dict[str, Any]) -> ScanPlan:
     """Plan from a full set of planner parameter values (ROS-free; used by the node).
 
-    :param values: parameter name -> value for every name of the planner's parameters.
+    :param values: parameter name -> value for every name of the planner's parameters,
+        the method options (``<method>.<option>``) included.
     :returns: the plan.
     :raises PlannerError: on invalid values or an infeasible plan.
     """
@@ -132,7 +169,8 @@ def plan_from_values(values: Dict[str, Any]) -> ScanPlan:
                           surfaces=str(values['plan.surfaces']),
                           speed=float(values['motion.speed']),
                           adjust_time=float(values['motion.adjust_time']))
-    plan = plan_scan(casing, scanner, options)
+    options.validate()
+    plan = plan_scan(casing, scanner, options, options_of(get_method(options.method), values))
     if values.get('export.rapid_file'):
         write_plan(plan, str(values['export.rapid_file']))
     return plan
@@ -148,6 +186,9 @@ class PlannerNode(Node):
         """
         super().__init__('casescan_planner', **kwargs)
         declare_parameters(self, PARAMETERS)
+        #: parameter name -> (method name, option declaration) of every method option
+        self._option_params: Dict[str, Tuple[str, OptionSpec]] = {}
+        self._declare_method_options()
         qos = _qos()
         self._pub_path = self.create_publisher(PoseArray, 'scan_path', qos)
         self._pub_plan = self.create_publisher(ScanPlanMsg, 'scan_plan', qos)
@@ -164,14 +205,34 @@ class PlannerNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._srv = self.create_service(PlanScan, 'plan_scan', self._on_plan_scan)
 
+    def _declare_method_options(self) -> None:
+        """Load every registered method and declare its options as parameters.
+
+        A method whose package fails to load is left out (logged): the others still work.
+        """
+        loaded = []
+        for name in method_names():
+            try:
+                method = get_method(name)
+            except PlannerError as exc:
+                self.get_logger().error(f'planning method {name!r} not available: {exc}')
+                continue
+            loaded.append(name)
+            specs = method.options_type.specs()
+            declare_parameters(self, [s.param_spec(f'{name}.{s.name}') for s in specs])
+            self._option_params.update({f'{name}.{s.name}': (name, s) for s in specs})
+        self.get_logger().info(f'planning methods: {loaded}; method options: '
+                               f'{sorted(self._option_params)}')
+
     # ------------------------------------------------------------------ state
     def _values(self, overrides: Optional[List[Parameter]] = None) -> Dict[str, Any]:
         """Return the current parameter values with ``overrides`` applied.
 
         :param overrides: parameters about to be set.
-        :returns: name -> value.
+        :returns: name -> value (the method options included).
         """
-        values = {name: self.get_parameter(name).value for name in _DEFAULTS}
+        values = {name: self.get_parameter(name).value
+                  for name in list(_DEFAULTS) + list(self._option_params)}
         for p in overrides or []:
             if p.name in values:
                 values[p.name] = p.value
@@ -206,6 +267,11 @@ class PlannerNode(Node):
         :returns: success, or failure with the planner's reason.
         """
         for p in params:
+            if p.name in self._option_params:
+                try:
+                    self._option_params[p.name][1].coerce(p.value, p.name)
+                except PlannerError as exc:
+                    return SetParametersResult(successful=False, reason=str(exc))
             if p.name not in _DEFAULTS:
                 continue
             default = _DEFAULTS[p.name]
@@ -214,6 +280,14 @@ class PlannerNode(Node):
                                            reason=f'{p.name} must be finite, got {p.value}')
         try:
             values = self._values(params)
+            current = str(values['plan.method'])
+            others = {self._option_params[p.name][0] for p in params
+                      if p.name in self._option_params} - {current}
+            for name in others:                 # only validated: they do not change the plan
+                options_of(get_method(name), values)
+            if not any(p.name in _DEFAULTS or self._option_params.get(p.name, ('',))[0]
+                       == current for p in params):
+                return SetParametersResult(successful=True, reason='')
             plan = plan_from_values(values)
         except PlannerError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
@@ -247,7 +321,12 @@ class PlannerNode(Node):
             else:
                 scanner = scanner_from_msg(request.scanner)
             options = options_from_request(request, self._options)
-            plan = plan_scan(casing, scanner, options)
+            options.validate()
+            method = get_method(options.method)
+            given = method_options_from_request(request.method_options)
+            method_options = method.options_type.from_values(
+                given, base=options_of(method, self._values()), prefix=method.name + '.')
+            plan = plan_scan(casing, scanner, options, method_options)
             frame = request.casing.frame_id or self._frame
             response.plan = plan_to_msg(plan, self.get_clock().now().to_msg(), frame)
             response.success = True

@@ -11,8 +11,7 @@ from casescan_planner.core.export import poses_csv, poses_json, rapid_module, wr
 from casescan_planner.core.field import (gamma_eq10, max_deflection, min_boundary_distance,
                                          paper_field, standard_distance, fan_distances)
 from casescan_planner.core.kinds import ADJUST, APPROACH, RETREAT, RISE, SCAN
-from casescan_planner.core.plan import (METHODS, PlanOptions, paper_options, plan_scan,
-                                        register_method)
+from casescan_planner.core.plan import PlanOptions, paper_options, plan_scan
 from casescan_planner.core.rings import overlap_coefficient, ring_count, ring_layout
 from casescan_planner.core.scanner import ScannerModel, paper_scanner
 from casescan_planner.errors import ExportError, PlanningError
@@ -268,20 +267,6 @@ def test_errors():
         paper_options(5)
     with pytest.raises(PlanningError, match='ScannerModel'):
         plan_scan(cas, 'scanner', PlanOptions())
-
-
-def test_registry_extensible():
-    calls = []
-
-    def method(casing, scanner, options):
-        calls.append(options.method)
-        return METHODS['model'](casing, scanner, options)
-    register_method('test_only', method)
-    try:
-        plan = plan_scan(paper_casing(False), SC, PlanOptions(method='test_only'))
-        assert calls == ['test_only'] and len(plan) > 0
-    finally:
-        del METHODS['test_only']
 
 
 def test_scanner_changes_ring_layout():

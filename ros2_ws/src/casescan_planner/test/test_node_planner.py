@@ -167,3 +167,90 @@ def test_planner_node(launch_node, ros_node, tmp_path):
 
     assert proc.stop(signal.SIGTERM, 10.0) == 0, proc.output()
     assert 'Traceback' not in proc.output()
+
+
+def _option(name, **value):
+    """``rcl_interfaces/Parameter`` with a typed value: ``_option('x', double_value=1.0)``."""
+    from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
+    kinds = {'bool_value': ParameterType.PARAMETER_BOOL,
+             'integer_value': ParameterType.PARAMETER_INTEGER,
+             'double_value': ParameterType.PARAMETER_DOUBLE,
+             'string_value': ParameterType.PARAMETER_STRING,
+             'string_array_value': ParameterType.PARAMETER_STRING_ARRAY}
+    (field, v), = value.items()
+    pv = ParameterValue(type=kinds[field])
+    setattr(pv, field, v)
+    return ParameterMsg(name=name, value=pv)
+
+
+def test_method_options_as_parameters_and_requests(launch_node, ros_node):
+    """Every registered method's options are parameters; plan_scan takes them by name."""
+    from casescan_msgs.msg import ScanPlan
+    from casescan_msgs.srv import PlanScan
+    from rcl_interfaces.msg import ParameterType
+    from rcl_interfaces.srv import DescribeParameters, ListParameters, SetParameters
+    from rclpy.parameter import Parameter
+
+    from casescan_planner.core.methods import all_methods
+
+    proc = launch_node('casescan_planner', 'planner_node', namespace=NS,
+                       params={'plan.surfaces': 'outer'})
+    proc.wait_for_node(NS + '/casescan_planner', timeout=30.0)
+    node = ros_node.node
+    plans = []
+    node.create_subscription(ScanPlan, NS + '/scan_plan', plans.append, _qos())
+    assert ros_node.spin_until(lambda: plans, 20.0), proc.output()
+    base = NS + '/casescan_planner/'
+    listed = ros_node.call(node.create_client(ListParameters, base + 'list_parameters'),
+                           ListParameters.Request(), 20.0).result.names
+    want = {f'{m.name}.{s.name}': s for m in all_methods().values()
+            for s in m.options_type.specs()}
+    assert 'optimized.standoff_inner' in want           # the simulator is installed
+    assert set(want) <= set(listed)
+    desc = ros_node.call(node.create_client(DescribeParameters, base + 'describe_parameters'),
+                         DescribeParameters.Request(names=['optimized.gamma_margin',
+                                                           'optimized.iterations']), 20.0)
+    d_margin, d_iter = desc.descriptors
+    assert d_margin.type == ParameterType.PARAMETER_DOUBLE
+    assert d_margin.description.endswith(', rad')
+    assert d_margin.floating_point_range[0].to_value == pytest.approx(math.radians(20.0))
+    assert d_iter.type == ParameterType.PARAMETER_INTEGER
+    assert (d_iter.integer_range[0].from_value, d_iter.integer_range[0].to_value) == (1, 20)
+
+    # sets: bad values refused with the reason; an option of another method is only checked
+    set_client = node.create_client(SetParameters, base + 'set_parameters')
+    count = len(plans)
+    for param, text in ((Parameter('optimized.sector_modes', value=['spin']),
+                         "optimized.sector_modes[0] must be one of ['side', 'sector']"),
+                        (Parameter('optimized.gamma_margin', value=1.0), ''),
+                        (Parameter('optimized.standoff_fallback', value=3), '')):
+        res = ros_node.call(set_client, SetParameters.Request(
+            parameters=[param.to_parameter_msg()]), 20.0)
+        assert not res.results[0].successful, param.name
+        assert text in res.results[0].reason, res.results[0].reason
+    res = ros_node.call(set_client, SetParameters.Request(parameters=[
+        Parameter('optimized.window_margin', value=0.05).to_parameter_msg()]), 20.0)
+    assert res.results[0].successful, res.results[0].reason
+    ros_node.spin_for(0.5)
+    assert len(plans) == count                          # 'paper' is planned: no replan
+
+    # requests: the method's options by name; unknown names and bad values refused
+    client = node.create_client(PlanScan, NS + '/plan_scan')
+    for method, options, text in (
+            ('paper', [_option('sides', integer_value=3)],
+             "unknown option 'sides': method 'paper' has no options"),
+            ('optimized', [_option('iterations', integer_value=0)],
+             'optimized.iterations must be in [1, 20], got 0'),
+            ('optimized', [_option('optimized.gamma_margin', string_value='small')],
+             'optimized.gamma_margin must be a number'),
+            ('optimized', [_option('model.margin', double_value=0.1)],
+             "unknown option 'model.margin'; the options of method 'optimized' are"),
+            ('optimized', [_option('iterations', integer_value=2)] * 2, 'given twice'),
+            ('bogus', [], "plan.method must be one of ['model', 'optimized', 'paper']")):
+        req = _request(method=method)
+        req.method_options = options
+        res = ros_node.call(client, req, 20.0)
+        assert not res.success and text in res.message, (method, res.message)
+    assert proc.running(), proc.output()
+    assert proc.stop(signal.SIGTERM, 10.0) == 0, proc.output()
+    assert 'Traceback' not in proc.output()

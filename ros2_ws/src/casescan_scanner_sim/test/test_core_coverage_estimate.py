@@ -16,7 +16,7 @@ from casescan_planner.core.scanner import paper_scanner
 from casescan_scanner_sim.core import coverage_estimate as ce
 from casescan_scanner_sim.core import executor as ex
 from casescan_scanner_sim.core.cell import default_cell
-from casescan_scanner_sim.core.cell_check import CellModels
+from casescan_scanner_sim.core.cell_check import SimCellCheck
 from casescan_scanner_sim.core.laser import LaserScanner
 from casescan_scanner_sim.core.plan_samples import plan_yaw
 
@@ -36,7 +36,7 @@ def mesh():
 
 @pytest.fixture(scope='module')
 def models():
-    m = CellModels(CASING, default_cell())
+    m = SimCellCheck(CASING, default_cell())
     yield m
     m.close()
 
@@ -80,7 +80,7 @@ def test_estimate_matches_executor_on_a_short_plan(models, mesh):
                     ring_index=plan.ring_index[:n], positioner_yaw=yaw[:n],
                     rings=plan.rings[:1])
     grid = ce.SurfaceGrid(CASING, SCANNER, mesh=mesh, spacing=0.002, surfaces=('outer',))
-    est = ce.estimate_coverage(short, layout, grid, models.world, models.tracker, models.kin)
+    est = ce.estimate_coverage(short, models, grid)
     assert np.all(est.masks.ok)
     laser = LaserScanner(mesh, SCANNER)
     run = ex.ScanExecutor(short, layout, laser, models.tracker, models.kin, models.world,
@@ -109,11 +109,9 @@ def test_estimate_matches_executor_on_a_short_plan(models, mesh):
 
 def test_levels_name_the_loss(models, mesh, paper_plan):
     """Casing fixed: the far side is out of reach or untracked, not lost to the field."""
-    layout = models.layout
     grid = ce.SurfaceGrid(CASING, SCANNER, mesh=mesh, spacing=0.006, surfaces=('outer',))
     outer = replace(paper_plan, positioner_yaw=None)
-    est = ce.estimate_coverage(outer, layout, grid, models.world, models.tracker, models.kin,
-                               step=0.05)
+    est = ce.estimate_coverage(outer, models, grid, step=0.05)
     loss = est.walls['outer'].losses()
     assert loss['robot'] + loss['tracker'] > 0.4
     assert loss['field'] < 0.01

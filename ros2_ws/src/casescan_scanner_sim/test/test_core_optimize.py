@@ -11,13 +11,14 @@ import pytest
 from casescan_planner.core import plan as planmod
 from casescan_planner.core.casing import ConeCasing, MeshCasing, casing_from_parameters, \
     paper_casing
+from casescan_planner.core.methods import get_method
 from casescan_planner.core.plan import PlanOptions, paper_options, plan_scan
 from casescan_planner.core.scanner import paper_scanner
 from casescan_planner.errors import PlanningError
 from casescan_scanner_sim.core import coverage_estimate as ce
 from casescan_scanner_sim.core import optimize as op
 from casescan_scanner_sim.core.cell import default_cell
-from casescan_scanner_sim.core.cell_check import CellModels
+from casescan_scanner_sim.core.cell_check import SimCellCheck
 from casescan_scanner_sim.core.motion import program_duration
 from casescan_scanner_sim.core.plan_samples import plan_yaw
 
@@ -27,19 +28,17 @@ FAST = op.OptimizeOptions(window_step=math.radians(15.0), sector_modes=('side',)
 
 
 def _check(casing, opts, spacing, goal, step=0.05):
-    layout = default_cell()
-    models = CellModels(casing, layout)
+    models = SimCellCheck(casing, default_cell())
     try:
         rep = op.OptimizeReport()
-        plan = op.optimize_plan(casing, SCANNER, layout, PlanOptions(surfaces='both'),
-                                opts=opts, models=models, report=rep)
+        plan = op.optimize_plan(casing, SCANNER, models, PlanOptions(surfaces='both'),
+                                opts=opts, report=rep)
         assert rep.verified, rep.failures
         assert plan.method == 'optimized'
         assert plan.positioner_yaw is not None and plan.positioner_yaw.shape == (len(plan),)
         assert np.all(np.abs(np.diff(plan.positioner_yaw)) < math.pi)
         grid = ce.SurfaceGrid(casing, SCANNER, spacing=spacing)
-        est = ce.estimate_coverage(plan, layout, grid, models.world, models.tracker,
-                                   models.kin, step=step)
+        est = ce.estimate_coverage(plan, models, grid, step=step)
         assert np.all(est.masks.robot_ok) and np.all(est.masks.tracked)
         for s, w in est.walls.items():
             assert w.rate >= goal, (s, w.losses())
@@ -49,14 +48,19 @@ def _check(casing, opts, spacing, goal, step=0.05):
 
 
 def test_registered_and_band_checked():
-    from casescan_planner.core.check import check_band
-    assert planmod.METHODS['optimized'] is op._method_optimized
+    assert isinstance(get_method('optimized'), op.OptimizedMethod)
     casing = paper_casing(with_features=False)
-    plan = op.optimize_plan(casing, SCANNER, default_cell(), PlanOptions(surfaces='outer'),
-                            opts=FAST)
-    assert check_band(plan).ok            # what plan_scan checks for every method
+    # plan_scan: the method's options by name, the cell check from the entry point
+    plan = plan_scan(casing, SCANNER, PlanOptions(method='optimized', surfaces='outer'),
+                     method_options=FAST.values())
     assert plan.method == 'optimized' and len(plan.rings) == 3
     assert plan.positioner_yaw is not None
+    with pytest.raises(PlanningError, match=r"unknown option 'optimized.speed'"):
+        plan_scan(casing, SCANNER, PlanOptions(method='optimized'),
+                  method_options={'optimized.speed': 1.0})
+    with pytest.raises(PlanningError, match=r'optimized.iterations must be in \[1, 20\]'):
+        plan_scan(casing, SCANNER, PlanOptions(method='optimized'),
+                  method_options={'iterations': 0})
 
 
 def test_paper_casing_meets_the_goal():
@@ -109,15 +113,18 @@ def test_no_window_is_a_clear_error():
     casing = paper_casing(with_features=False)
     far = default_cell().with_changes(robot_base=np.array(
         [[1, 0, 0, -6.0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]], dtype=float))
-    with pytest.raises(planmod.PlanningError, match='presentation azimuth'):
-        op.optimize_plan(casing, SCANNER, far, PlanOptions(surfaces='outer'), opts=FAST)
+    cell = SimCellCheck(casing, far)
+    try:
+        with pytest.raises(planmod.PlanningError, match='presentation azimuth'):
+            op.optimize_plan(casing, SCANNER, cell, PlanOptions(surfaces='outer'), opts=FAST)
+    finally:
+        cell.close()
 
 
 def test_inner_options_verified_and_cover_at_least_as_much():
     """Issue 8 options: extra sides and the inner standoff give verified plans, no worse."""
     casing = paper_casing(with_features=True)
-    layout = default_cell()
-    models = CellModels(casing, layout)
+    models = SimCellCheck(casing, default_cell())
     configs = {'before': dict(standoff_inner=0.0, extra_sides_inner=0),
                'sides': dict(standoff_inner=0.0, extra_sides_inner=2),
                'aw': dict(standoff_inner=0.25, extra_sides_inner=0)}
@@ -128,13 +135,12 @@ def test_inner_options_verified_and_cover_at_least_as_much():
             rep = op.OptimizeReport()
             opts = op.OptimizeOptions(window_step=math.radians(15.0), sector_modes=('side',),
                                       sample_step=0.08, iterations=2, **kw)
-            plan = op.optimize_plan(casing, SCANNER, layout, PlanOptions(surfaces='inner'),
-                                    opts=opts, models=models, report=rep)
+            plan = op.optimize_plan(casing, SCANNER, models, PlanOptions(surfaces='inner'),
+                                    opts=opts, report=rep)
             assert rep.verified, (name, rep.failures)
-            ok, failures, _, masks, _ = op.verify_plan(plan, models, 0.08)
-            assert ok and np.all(masks.robot_ok), (name, failures)
-            est = ce.estimate_coverage(plan, layout, grid, models.world, models.tracker,
-                                       models.kin, step=0.04)
+            check = models.verify_plan(plan, 0.08)
+            assert check.ok and check.samples > len(plan), (name, check.failures)
+            est = ce.estimate_coverage(plan, models, grid, step=0.04)
             out[name] = (plan, est.walls['inner'].rate, program_duration(plan))
     finally:
         models.close()

@@ -12,11 +12,11 @@ from typing import Any, Optional
 import yaml
 
 from casescan_planner.core.kinds import SURFACE_CHOICES
+from casescan_planner.core.methods import method_names
 from casescan_planner.core.scanner import paper_scanner
 
 from ..errors import SessionError
 
-METHODS = ('paper', 'model', 'optimized')
 NODE_KEYS = ('planner', 'io', 'sim')
 
 
@@ -67,8 +67,9 @@ def validate(config: dict[str, Any]) -> None:
         v = casing.get(key)
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
             raise SessionError(f'casings.{s["casing"]}.{key} must be a number, got {v!r}')
-    if s.get('method') not in METHODS:
-        raise SessionError(f"method must be one of {METHODS}, got {s.get('method')!r}")
+    if s.get('method') not in method_names():
+        raise SessionError(f"method must be one of the registered planning methods "
+                           f"{list(method_names())}, got {s.get('method')!r}")
     if s.get('surfaces') not in SURFACE_CHOICES:
         raise SessionError(f"surfaces must be one of {SURFACE_CHOICES}, got "
                            f"{s.get('surfaces')!r}")

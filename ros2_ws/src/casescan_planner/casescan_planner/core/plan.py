@@ -33,21 +33,24 @@ of the scan move (counter-clockwise about the workpiece z axis), y = z x x.
 """
 from __future__ import annotations
 
-import importlib
 import math
 from dataclasses import dataclass, field, replace
-from typing import Callable, Dict, List, Optional, Sequence, Tuple, Union
+from typing import TYPE_CHECKING, Any, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
 from casescan_planner.core import transforms as tf
 from casescan_planner.core.casing import ConeCasing, MeshCasing
-from casescan_planner.core.field import max_deflection
 from casescan_planner.core.kinds import (ADJUST, APPROACH, RETREAT, RISE, SCAN, SURFACE_CHOICES,
                                          SURFACES)
+from casescan_planner.core.methods import get_method, make_cell_check, method_names
+from casescan_planner.core.methods import method_options as method_options_of
 from casescan_planner.core.rings import RingLayout, ceil_count, ring_layout
 from casescan_planner.core.scanner import ScannerModel
-from casescan_planner.errors import PlannerError, PlanningError
+from casescan_planner.errors import PlanningError
+
+if TYPE_CHECKING:  # pragma: no cover
+    from casescan_planner.core.cell_check import CellCheck
 
 #: The paper's deflection angles (deg) of Tables 3 (before compensation) and 4 (after).
 PAPER_GAMMAS_DEG = {3: (5.8, 6.2, 6.7), 4: (5.5, 6.0, 6.5)}
@@ -59,8 +62,9 @@ Casing = Union[ConeCasing, MeshCasing]
 class PlanOptions:
     """Options of :func:`plan_scan` (SI units).
 
-    :param method: planning method, a key of :data:`METHODS` (``'paper'``, ``'model'``) or of
-        :data:`PLUGIN_METHODS` (``'optimized'``).
+    :param method: planning method, the name of a registered method
+        (:func:`.methods.method_names`: ``'paper'``, ``'model'``, ``'optimized'`` with the
+        simulator installed).
     :param deflection_angles: method ``'paper'``: gamma per ring, rad; one per ring of a
         surface (used for every planned surface), one per planned ring (outer then inner),
         or a single angle for every ring.
@@ -95,11 +99,8 @@ class PlanOptions:
 
         :raises PlanningError: naming the bad option and what is allowed.
         """
-        if self.method not in METHODS:
-            load_method(self.method)
-        if self.method not in METHODS:
-            raise PlanningError(f'plan.method must be one of {sorted(METHODS)}, got '
-                                f'{self.method!r}')
+        if self.method not in method_names():
+            get_method(self.method)             # raises, listing the registered methods
         if self.surfaces not in SURFACE_CHOICES:
             raise PlanningError(f'plan.surfaces must be one of {SURFACE_CHOICES}, got '
                                 f'{self.surfaces!r}')
@@ -536,121 +537,19 @@ def assemble_plan(casing: Casing, scanner: ScannerModel, options: PlanOptions,
                     options=options, notes=notes)
 
 
-# ---------------------------------------------------------------------- methods
-def _gamma_bounds(specs: Sequence[RingSpec], scanner: ScannerModel) -> List[float]:
-    """Field-model gamma_max of every ring (Eq. 10 outer, whole-fan check inner).
-
-    :param specs: rings.
-    :param scanner: scanner.
-    :returns: gamma_max per ring, rad.
-    """
-    return [max_deflection(s.radius, scanner, s.surface) for s in specs]
-
-
-def _method_paper(casing: Casing, scanner: ScannerModel, options: PlanOptions) -> ScanPlan:
-    """Plan with method ``'paper'``: the deflection angles are given per ring.
-
-    :param casing: casing.
-    :param scanner: scanner.
-    :param options: options (``deflection_angles``).
-    :returns: the plan.
-    :raises PlanningError: if the number of angles does not match the rings.
-    """
-    specs, layout = ring_specs(casing, scanner, options)
-    given = list(options.deflection_angles)
-    per_surface = layout.count
-    if len(given) == len(specs):
-        gammas = given
-    elif len(given) == 1:
-        gammas = given * len(specs)
-    elif len(given) == per_surface:
-        gammas = given * (len(specs) // per_surface)
-    else:
-        raise PlanningError(
-            f"method 'paper' needs one deflection angle per ring: this casing has "
-            f'{per_surface} rings per surface ({len(specs)} planned), got {len(given)} '
-            'angles in plan.deflection_angles')
-    bounds = [math.nan] * len(specs)
-    try:
-        bounds = _gamma_bounds(specs, scanner)
-    except PlannerError:
-        pass  # informative only for 'paper'; the 3D band check decides feasibility
-    return assemble_plan(casing, scanner, options, specs, gammas, bounds, 'paper')
-
-
-def _method_model(casing: Casing, scanner: ScannerModel, options: PlanOptions) -> ScanPlan:
-    """Plan with method ``'model'``: gamma of each ring = gamma_max - margin (Eq. 10).
-
-    :param casing: casing.
-    :param scanner: scanner.
-    :param options: options (``deflection_margin``).
-    :returns: the plan.
-    :raises PlanningError: if the margin leaves no positive deflection.
-    """
-    specs, _ = ring_specs(casing, scanner, options)
-    bounds = _gamma_bounds(specs, scanner)
-    gammas = []
-    for k, g in enumerate(bounds):
-        value = g - options.deflection_margin
-        if value < math.radians(0.5):
-            raise PlanningError(
-                f'ring {k}: gamma_max {math.degrees(g):.3f} deg minus the margin '
-                f'{math.degrees(options.deflection_margin):.3f} deg leaves less than 0.5 deg')
-        gammas.append(value)
-    return assemble_plan(casing, scanner, options, specs, gammas, bounds, 'model')
-
-
-PlanMethod = Callable[[Casing, ScannerModel, PlanOptions], ScanPlan]
-
-#: Registry of planning methods: name -> function(casing, scanner, options) -> ScanPlan.
-#: Other modules add methods (e.g. ``'optimized'``) with :func:`register_method`.
-METHODS: Dict[str, PlanMethod] = {'paper': _method_paper, 'model': _method_model}
-
-
-#: Methods provided by other ROS-free cores, imported on first use: the module registers the
-#: method when imported. ``'optimized'`` needs the simulator's cell models (robot reach,
-#: tracker line of sight, positioner), so it lives in ``casescan_scanner_sim``.
-PLUGIN_METHODS: Dict[str, str] = {'optimized': 'casescan_scanner_sim.core.optimize'}
-
-
-def load_method(name: str) -> None:
-    """Import the module that provides a plug-in planning method, if there is one.
-
-    :param name: method name; names that are neither registered nor plug-ins are ignored
-        (the caller reports them).
-    :raises PlanningError: when the plug-in's package is missing or fails to import.
-    """
-    module = PLUGIN_METHODS.get(name)
-    if module is None or name in METHODS:
-        return
-    try:
-        importlib.import_module(module)
-    except ImportError as exc:
-        raise PlanningError(f'plan.method {name!r} needs the module {module} '
-                            f'(package casescan_scanner_sim), which cannot be imported: {exc}'
-                            ) from exc
-
-
-def register_method(name: str, function: PlanMethod) -> None:
-    """Add a planning method to :data:`METHODS`.
-
-    :param name: method name (as in ``PlanOptions.method`` and ``ScanPlan.method``).
-    :param function: ``function(casing, scanner, options) -> ScanPlan``; it may use
-        :func:`ring_specs`, :func:`build_ring` and :func:`assemble_plan`.
-    :raises PlanningError: on an empty name or a non-callable.
-    """
-    if not name or not callable(function):
-        raise PlanningError('register_method needs a name and a callable')
-    METHODS[name] = function
-
-
-def plan_scan(casing: Casing, scanner: ScannerModel, options: Optional[PlanOptions] = None
+def plan_scan(casing: Casing, scanner: ScannerModel, options: Optional[PlanOptions] = None,
+              method_options: Any = None, cell_check: Optional['CellCheck'] = None
               ) -> ScanPlan:
-    """Plan the scan of a casing.
+    """Plan the scan of a casing with a registered method (:mod:`.methods`).
 
     :param casing: :class:`ConeCasing` or :class:`MeshCasing` (its fitted cone is used).
     :param scanner: scanner model.
     :param options: options; default :class:`PlanOptions` (Table 4 of the paper).
+    :param method_options: options of ``options.method``: None (its defaults), its options
+        instance, or ``{option name: value}`` (see :func:`.methods.method_options`).
+    :param cell_check: the cell to plan for, for methods that need one; None: the
+        registered cell-check factory's default cell (built for ``casing`` and closed
+        again here).
     :returns: the plan, band-checked in 3D when ``options.check_band``.
     :raises PlannerError: (a subclass) with a message that says what is wrong.
     """
@@ -663,7 +562,20 @@ def plan_scan(casing: Casing, scanner: ScannerModel, options: Optional[PlanOptio
         raise PlanningError(f'scanner must be a ScannerModel, got {type(scanner).__name__}')
     _cone_of(casing)
     options.validate()
-    plan = METHODS[options.method](casing, scanner, options)
+    method = get_method(options.method)
+    mopts = method_options_of(method, method_options)
+    own = None
+    if method.needs_cell and cell_check is None:
+        own = cell_check = make_cell_check(casing)
+    try:
+        plan = method.plan(casing, scanner, options, mopts,
+                           cell_check if method.needs_cell else None)
+    finally:
+        if own is not None:
+            own.close()
+    if plan.method != method.name:
+        raise PlanningError(f'method {method.name!r} returned a plan of method '
+                            f'{plan.method!r}')
     if options.check_band:
         report = check_band(plan)
         if not report.ok:

@@ -1,118 +1,179 @@
-"""The robot cell's answer for scanner poses: reachable, collision-free, tracked (ROS-free).
+"""The simulated cell's answers for scanner poses: the planner's ``CellCheck`` (ROS-free).
 
-:class:`CellModels` builds the simulator's models of a cell and a casing once (PyBullet
-world, optical tracker, inverse kinematics); :func:`cell_masks` asks them, for scanner
-poses sampled along a plan (:mod:`.plan_samples`), whether the robot reaches each pose
-with joints continuous along the path (IK nearest to the previous joints, as the executor
-does), without contact, and whether the tracker then sees the scanner.
+:class:`SimCellCheck` implements :class:`casescan_planner.core.cell_check.CellCheck` with
+the simulator's models of a cell and a casing, built once: the PyBullet world (robot,
+positioner, fixture, casing mesh at 10 mm, tracker body), the optical tracker and the
+robot's closed-form inverse kinematics. It answers whether the robot reaches scanner
+poses with joints continuous along the path (IK nearest to the previous joints, as the
+executor does) or with any IK branch, without contact, and whether the tracker then
+sees the scanner; it verifies whole plans along their motions (:mod:`.plan_samples`) and
+times their robot programs (:mod:`.motion`).
+
+The planner finds it through the entry point ``simulator`` of the group
+``casescan_planner.cell_checks`` (``setup.py``): :func:`make_cell_check`.
 
 Frames: poses in the workpiece frame, the cell in the world frame; m, rad.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any, List, Optional
+import math
+from typing import Any, List, Optional, Tuple
 
 import numpy as np
 
-from casescan_scanner_sim.core.cell import CellLayout
-from casescan_scanner_sim.core.plan_samples import ScanSamples
+from casescan_planner.core.cell_check import CellMasks, PlanVerification
+from casescan_scanner_sim.core.cell import CellLayout, default_cell
+from casescan_scanner_sim.core.motion import program_duration
+from casescan_scanner_sim.core.plan_samples import motion_samples, plan_yaw
+from casescan_scanner_sim.core.reach import mount_equivalent_poses
 
 
-class CellModels:
-    """World, tracker and kinematics of a cell and casing, built once.
+class SimCellCheck:
+    """Cell check of the simulated cell holding one casing (see the module docstring).
 
     :param casing: casing (its mesh at 10 mm for the collision world).
-    :param layout: cell layout.
+    :param layout: cell layout (default :func:`~.cell.default_cell`).
+    :param name: name of the cell in messages.
     """
 
-    def __init__(self, casing: Any, layout: CellLayout) -> None:
+    def __init__(self, casing: Any, layout: Optional[CellLayout] = None,
+                 name: str = '') -> None:
         """Build the PyBullet world, the tracker and the kinematics."""
         from casescan_scanner_sim.core.kinematics import OPWKinematics
         from casescan_scanner_sim.core.tracker import TrackerModel
         from casescan_scanner_sim.core.world import SimWorld
         mesh = casing.mesh(0.01)
-        self.layout = layout
-        self.world = SimWorld(layout, mesh)
-        self.tracker = TrackerModel(layout.tracker)
+        self.layout = layout if layout is not None else default_cell()
+        self.name = name or ('default cell' if layout is None else 'cell')
+        self.world = SimWorld(self.layout, mesh)
+        self.tracker = TrackerModel(self.layout.tracker)
         self.kin = OPWKinematics()
+        self.min_targets = int(self.tracker.min_targets)
 
     def close(self) -> None:
         """Release the world."""
         self.world.close()
 
+    def workpiece_azimuth(self) -> float:
+        """World azimuth of the workpiece x axis at positioner yaw 0, rad."""
+        W0 = self.layout.world_from_workpiece(0.0)
+        return math.atan2(W0[1, 0], W0[0, 0])
 
-@dataclass
-class CellMasks:
-    """Robot and tracker state at each sampled pose.
+    def masks(self, poses: np.ndarray, yaw: np.ndarray, margin: float = 0.0, *,
+              q_start: Optional[np.ndarray] = None, check_collision: bool = True
+              ) -> CellMasks:
+        """Reach, collision and tracking along a sequence of poses (IK continuous).
 
-    :param reachable: ``(M,)`` an IK solution exists.
-    :param collision_free: ``(M,)`` no contact (False where unreachable).
-    :param tracked: ``(M,)`` the tracker sees enough targets (False where unreachable).
-    :param visible_targets: ``(M,)`` targets seen.
-    :param reasons: per sample: '' or why it fails (IK reason, contact, tracker reason).
-    :param joints: ``(M, 6)`` joints, rad (NaN where unreachable).
+        :param poses: ``(M, 4, 4)`` scanner poses, workpiece frame, in path order.
+        :param yaw: ``(M,)`` positioner yaw, rad.
+        :param margin: collision clearance, m (the executor's default is 0).
+        :param q_start: joints the IK starts from (default zeros), rad.
+        :param check_collision: run the collision checks.
+        :returns: the masks.
+        """
+        from casescan_scanner_sim.core.executor import contact_bodies, tool0_in_base
+        layout, world, tracker, kin = self.layout, self.world, self.tracker, self.kin
+        m = len(poses)
+        reach = np.zeros(m, bool)
+        free = np.zeros(m, bool)
+        tracked = np.zeros(m, bool)
+        nvis = np.zeros(m, int)
+        reasons = [''] * m
+        joints = np.full((m, 6), np.nan)
+        q = np.zeros(6) if q_start is None else np.asarray(q_start, dtype=float)
+        for k in range(m):
+            res = kin.inverse_nearest(tool0_in_base(layout, poses[k], yaw[k]), q)
+            if getattr(res, 'q', None) is None:
+                reasons[k] = str(getattr(res, 'reason', '') or 'no IK solution')
+                continue
+            q = np.asarray(res.q, dtype=float)
+            reach[k] = True
+            joints[k] = q
+            world.set_positioner_yaw(float(yaw[k]))
+            world.set_joints(q)
+            contacts = world.check_collisions(margin) if check_collision else []
+            free[k] = not contacts
+            vis = tracker.visibility(world.scanner_pose(), world)
+            tracked[k] = bool(vis.tracked)
+            nvis[k] = vis.n_visible
+            if contacts:
+                reasons[k] = 'contact ' + contact_bodies(contacts[0])
+            elif not vis.tracked:
+                reasons[k] = vis.reason()
+        return CellMasks(reach, free, tracked, nvis, reasons, joints)
+
+    def pose_feasible(self, poses: np.ndarray, yaw: np.ndarray,
+                      min_targets: Optional[int] = None) -> np.ndarray:
+        """Whether some IK solution reaches each pose without contact, tracked.
+
+        :param poses: ``(M, 4, 4)`` scanner poses, workpiece frame.
+        :param yaw: ``(M,)`` positioner yaw, rad.
+        :param min_targets: targets the tracker must see (default :attr:`min_targets`).
+        :returns: ``(M,)`` bool.
+        """
+        from casescan_scanner_sim.core.executor import tool0_in_base
+        need = self.min_targets if min_targets is None else int(min_targets)
+        world, tracker = self.world, self.tracker
+        out = np.zeros(len(poses), dtype=bool)
+        for k in range(len(poses)):
+            for q in self.kin.inverse(tool0_in_base(self.layout, poses[k], yaw[k])):
+                world.set_positioner_yaw(float(yaw[k]))
+                world.set_joints(q)
+                if world.check_collisions(0.0):
+                    continue
+                if tracker.visibility(world.scanner_pose(), world).n_visible >= need:
+                    out[k] = True
+                    break
+        return out
+
+    def mount_equivalent(self, poses: np.ndarray, yaw: np.ndarray
+                         ) -> Tuple[np.ndarray, np.ndarray]:
+        """Turn poses by 180 deg about z where the flange then sits higher.
+
+        :func:`~.reach.mount_equivalent_poses` in this cell.
+
+        :param poses: ``(M, 4, 4)`` scanner poses, workpiece frame.
+        :param yaw: ``(M,)`` positioner yaw, rad.
+        :returns: ``(poses, turned)``.
+        """
+        return mount_equivalent_poses(poses, self.layout, yaw)
+
+    def verify_plan(self, plan: Any, step: float = 0.03) -> PlanVerification:
+        """Check a plan along all its motions: reach and contacts, tracking on scan moves.
+
+        :param plan: core scan plan (``positioner_yaw`` None = the layout's fixed yaw).
+        :param step: sample spacing along the moves, m.
+        :returns: the verification; ``failures`` has one ``(pose index, reason)`` per
+            failing plan pose.
+        """
+        samples, is_scan = motion_samples(plan, plan_yaw(plan, self.layout, 'plan'), step)
+        masks = self.masks(samples.poses, samples.yaw)
+        bad = ~masks.robot_ok | (is_scan & ~masks.tracked)
+        failures: List[Tuple[int, str]] = []
+        seen = set()
+        for k in np.flatnonzero(bad):
+            i = int(samples.pose_index[k])
+            if i not in seen:
+                seen.add(i)
+                failures.append((i, masks.reasons[k] or 'untracked'))
+        return PlanVerification(not failures, failures, len(samples), self.name)
+
+    def program_duration(self, plan: Any) -> float:
+        """Duration of the plan's robot program with the simulator's motion limits, s."""
+        return program_duration(plan)
+
+
+def make_cell_check(casing: Any, cell: Optional[CellLayout] = None) -> SimCellCheck:
+    """Entry point of ``casescan_planner.cell_checks``: the simulated cell for a casing.
+
+    :param casing: the casing.
+    :param cell: the cell description: a :class:`~.cell.CellLayout` (None = the default
+        cell, :func:`~.cell.default_cell`).
+    :returns: the cell check (the caller closes it).
+    :raises CellError: when ``cell`` is not a cell layout.
     """
-
-    reachable: np.ndarray
-    collision_free: np.ndarray
-    tracked: np.ndarray
-    visible_targets: np.ndarray
-    reasons: List[str]
-    joints: np.ndarray
-
-    @property
-    def robot_ok(self) -> np.ndarray:
-        """``(M,)`` reachable and collision-free."""
-        return self.reachable & self.collision_free
-
-    @property
-    def ok(self) -> np.ndarray:
-        """``(M,)`` reachable, collision-free and tracked."""
-        return self.robot_ok & self.tracked
-
-
-def cell_masks(samples: ScanSamples, layout: Any, world: Any, tracker: Any, kin: Any,
-               q_start: Optional[np.ndarray] = None, margin: float = 0.0,
-               check_collision: bool = True) -> CellMasks:
-    """Reach, collision and tracking at every sampled pose (IK continuous along the path).
-
-    :param samples: poses along the scan moves.
-    :param layout: cell layout.
-    :param world: :class:`~.world.SimWorld` of the layout (robot, positioner, casing).
-    :param tracker: :class:`~.tracker.TrackerModel`.
-    :param kin: kinematics with ``inverse_nearest``.
-    :param q_start: joints the IK starts from (default zeros), rad.
-    :param margin: collision clearance, m (the executor's default is 0).
-    :param check_collision: run the collision checks.
-    :returns: :class:`CellMasks`.
-    """
-    from casescan_scanner_sim.core.executor import contact_bodies, tool0_in_base
-    m = len(samples)
-    reach = np.zeros(m, bool)
-    free = np.zeros(m, bool)
-    tracked = np.zeros(m, bool)
-    nvis = np.zeros(m, int)
-    reasons = [''] * m
-    joints = np.full((m, 6), np.nan)
-    q = np.zeros(6) if q_start is None else np.asarray(q_start, dtype=float)
-    for k in range(m):
-        res = kin.inverse_nearest(tool0_in_base(layout, samples.poses[k], samples.yaw[k]), q)
-        if getattr(res, 'q', None) is None:
-            reasons[k] = str(getattr(res, 'reason', '') or 'no IK solution')
-            continue
-        q = np.asarray(res.q, dtype=float)
-        reach[k] = True
-        joints[k] = q
-        world.set_positioner_yaw(float(samples.yaw[k]))
-        world.set_joints(q)
-        contacts = world.check_collisions(margin) if check_collision else []
-        free[k] = not contacts
-        vis = tracker.visibility(world.scanner_pose(), world)
-        tracked[k] = bool(vis.tracked)
-        nvis[k] = vis.n_visible
-        if contacts:
-            reasons[k] = 'contact ' + contact_bodies(contacts[0])
-        elif not vis.tracked:
-            reasons[k] = vis.reason()
-    return CellMasks(reach, free, tracked, nvis, reasons, joints)
+    from casescan_scanner_sim.errors import CellError
+    if cell is not None and not isinstance(cell, CellLayout):
+        raise CellError(f'the simulator cell check takes a CellLayout (or None for the '
+                        f'default cell), got {type(cell).__name__}')
+    return SimCellCheck(casing, cell)

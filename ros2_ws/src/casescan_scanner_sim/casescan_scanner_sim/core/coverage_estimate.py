@@ -6,7 +6,7 @@ and if not, why" is needed in seconds. It works on the design-surface grid of th
 (:meth:`ConeCasing.sample_surface`, 1 mm by default) and on the scanner poses sampled
 along the plan's scan moves (``step`` apart):
 
-1. **Cell masks** (:func:`~.cell_check.cell_masks`): at every sampled pose
+1. **Cell masks** (:meth:`~.cell_check.SimCellCheck.masks`): at every sampled pose
    (:func:`~.plan_samples.scan_move_samples`) the robot joints (IK nearest to the previous
    joints, as the executor does), collisions (``SimWorld``), and tracking
    (:class:`~.tracker.TrackerModel` with the robot at those joints).
@@ -40,9 +40,10 @@ from typing import Any, Dict, List, Optional, Sequence
 
 import numpy as np
 
+from casescan_planner.core.cell_check import CellMasks
 from casescan_planner.core.kinds import SURFACES, surface_name
 from casescan_scanner_sim.core import visibility as vis
-from casescan_scanner_sim.core.cell_check import CellMasks, cell_masks
+from casescan_scanner_sim.core.cell_check import SimCellCheck
 from casescan_scanner_sim.core.plan_samples import ScanSamples, plan_yaw, scan_move_samples
 from casescan_scanner_sim.core.raycast import RayScene
 
@@ -412,18 +413,15 @@ def ring_statistics(samples: ScanSamples, masks: CellMasks, plan: Any
     return out
 
 
-def estimate_coverage(plan: Any, layout: Any, grid: SurfaceGrid, world: Any, tracker: Any,
-                      kin: Any, *, yaw: Optional[np.ndarray] = None, step: float = 0.02,
+def estimate_coverage(plan: Any, cell: SimCellCheck, grid: SurfaceGrid, *,
+                      yaw: Optional[np.ndarray] = None, step: float = 0.02,
                       masks: Optional[CellMasks] = None,
                       exclusion: Optional[Dict[str, np.ndarray]] = None) -> CoverageEstimate:
     """Estimate the coverage of a plan in the cell (see the module docstring).
 
     :param plan: core scan plan.
-    :param layout: cell layout.
+    :param cell: the simulated cell holding the casing.
     :param grid: surface grid of the casing.
-    :param world: ``SimWorld`` of the layout and casing.
-    :param tracker: tracker model.
-    :param kin: kinematics.
     :param yaw: positioner yaw per plan pose (default :func:`plan_yaw` ``'plan'``).
     :param step: spacing of the sampled poses along the scan moves, m.
     :param masks: precomputed masks for these samples (optional).
@@ -431,10 +429,10 @@ def estimate_coverage(plan: Any, layout: Any, grid: SurfaceGrid, world: Any, tra
     :returns: :class:`CoverageEstimate`.
     """
     if yaw is None:
-        yaw = plan_yaw(plan, layout, 'plan')
+        yaw = plan_yaw(plan, cell.layout, 'plan')
     samples = scan_move_samples(plan, yaw, step)
     if masks is None:
-        masks = cell_masks(samples, layout, world, tracker, kin)
+        masks = cell.masks(samples.poses, samples.yaw)
     levels = accumulate(grid, samples, pose_levels(masks))
     walls = {s: WallEstimate(s, grid.walls[s], levels[s],
                              None if exclusion is None else exclusion.get(s))

@@ -1,8 +1,10 @@
 """Planning method ``'optimized'``: the paper's rings, cut into positioner sectors (ROS-free).
 
-Importing this module registers ``'optimized'`` in
-:data:`casescan_planner.core.plan.METHODS`; the entry point with a cell is
-:func:`optimize_plan`.
+:class:`OptimizedMethod` is registered under the planner's entry-point group
+``casescan_planner.methods`` (``setup.py``); its options are :class:`OptimizeOptions`
+(planner parameters ``optimized.<option>``). It plans for the cell a
+:class:`~casescan_planner.core.cell_check.CellCheck` describes (the simulator's is
+:class:`~.cell_check.SimCellCheck`); :func:`optimize_plan` is the same with a report.
 
 Idea. The casing is a body of revolution, so a ring pose seen from the cell depends only on
 the world azimuth ``psi`` at which the turntable presents its wall patch (the patch azimuth
@@ -24,13 +26,13 @@ passes through the field about five times faster than the outer one, and at the 
 standoff the points of a 60,000 points/s scan leave holes at the side centres; the
 shorter distance packs the points densely enough (``docs/coverage_study.md``). Inner-wall
 poses are turned by 180 deg about the viewing axis where
-that keeps the flange above the scanner (:func:`~.reach.mount_equivalent_poses`; the field
+that keeps the flange above the scanner (``CellCheck.mount_equivalent``; the field
 is symmetric under that turn), so the plan is executable as it stands.
 
-Constraints are checked on the finished plan with the simulator's own models
-(:class:`~.cell_check.CellModels`: IK continuous along the path, collisions, tracker line
-of sight at every sampled scan pose and during every positioner turn and transit move,
-:func:`verify_plan`); a ring whose samples fail has
+Constraints are checked on the finished plan by the cell check
+(:meth:`~casescan_planner.core.cell_check.CellCheck.verify_plan`: IK continuous along the
+path, collisions, tracker line of sight at every sampled scan pose and during every
+positioner turn and transit move); a ring whose samples fail has
 its window narrowed on the failing side and is planned again. The objective, coverage, is
 confirmed with :func:`~.coverage_estimate.estimate_coverage` by the caller or by
 the coverage study, :mod:`casescan_bringup.coverage_study`.
@@ -41,76 +43,79 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import Any, Dict, List, Optional, Tuple
+from typing import Any, ClassVar, Dict, List, Optional, Tuple, Type
 
 import numpy as np
 
 from casescan_planner.core import plan as planmod
 from casescan_planner.core import transforms as tf
+from casescan_planner.core.cell_check import CellCheck
 from casescan_planner.core.field import max_deflection
 from casescan_planner.core.kinds import APPROACH, RETREAT
+from casescan_planner.core.method_options import MethodOptions, option
 from casescan_planner.core.scanner import ScannerModel
 from casescan_planner.errors import PlanningError
 
-from casescan_scanner_sim.core.cell import CellLayout, default_cell, pose_view_azimuth
-from casescan_scanner_sim.core.cell_check import CellMasks, CellModels, cell_masks
-from casescan_scanner_sim.core.motion import program_duration
-from casescan_scanner_sim.core.plan_samples import ScanSamples, motion_samples
-from casescan_scanner_sim.core.reach import mount_equivalent_poses
+from casescan_scanner_sim.core.cell import pose_view_azimuth
 
 METHOD = 'optimized'
 
 
 @dataclass(frozen=True)
-class OptimizeOptions:
-    """Options of :func:`optimize_plan` (SI units).
+class OptimizeOptions(MethodOptions):
+    """Options of method ``'optimized'`` (SI units; each declared with its unit and range).
 
-    :param gamma_margin: subtracted from the field model's gamma_max of each ring, rad.
-    :param window_step: resolution of the presentation-azimuth scan, rad.
-    :param window_margin: kept free at each end of the window, rad.
-    :param target_margin: targets needed beyond the tracker's ``min_targets`` in the
-        window scan (robustness along the moves).
-    :param max_sector: largest sector, rad (caps the positioner turn).
-    :param sample_step: spacing of the verified poses along the moves, m.
-    :param iterations: re-planning rounds when the verification fails.
-    :param sector_modes: candidate sectorings, tried in turn; the plan with the shortest
-        simulated program wins: ``'side'`` turns the positioner at every posture adjustment
-        (the robot repeats one world move; the turn overlaps the adjustment in the robot
-        program), ``'sector'`` keeps the yaw over as many sides as the window holds.
-    :param extra_sides_outer: polygon sides added to every outer ring beyond the field
-        model's count ``ceil(2 pi / (gamma_max - gamma_margin))``; the deflection angle
-        becomes ``2 pi / n``. More sides overlap neighbouring fields more (about one
-        posture adjustment of simulated time per side, the scan length shrinks slightly).
-    :param extra_sides_inner: the same for the inner rings.
-    :param standoff_outer: viewing distance of the outer rings along the wall normal, m,
-        inside the scanner's band; 0 = the scanner's standoff (0.30 m).
-    :param standoff_inner: the same for the inner rings. A shorter distance concentrates
-        the points on a smaller field (density ~ 1 / AW^2) and moves the inner path
-        outward, so an inner wall point stays longer in the field: about
-        ``(R - AW) / (R AW)`` times more points per area for wall radius ``R``. The field
-        model's gamma_max, the presentation windows and the verification use it.
-        Default 0.27 m: on the paper casing the inner wall goes from 99.74 % (0.30 m) to
-        99.99 % in the full simulation (99.98 % with a 0.2 s trigger lag) for 14.6 s more
-        program time (622.9 s, paper method 667.4 s); the measured trade-off of these
-        options is in ``docs/coverage_study.md``.
-    :param standoff_fallback: when no verified plan (or no presentation window) exists
-        with ``standoff_outer`` / ``standoff_inner``, plan again with the scanner's
-        standoff on every ring (the report's ``standoffs`` say which was used).
+    The inner rings' default viewing distance of 0.27 m: on the paper casing the inner wall
+    goes from 99.74 % (0.30 m) to 99.99 % in the full simulation (99.98 % with a 0.2 s
+    trigger lag) for 14.6 s more program time (622.9 s, paper method 667.4 s); the
+    measured trade-off of these options is in ``docs/coverage_study.md``.
     """
 
-    gamma_margin: float = math.radians(0.05)
-    window_step: float = math.radians(5.0)
-    window_margin: float = math.radians(2.5)
-    target_margin: int = 1
-    max_sector: float = math.radians(90.0)
-    sample_step: float = 0.03
-    iterations: int = 4
-    sector_modes: Tuple[str, ...] = ('side', 'sector')
-    extra_sides_outer: int = 0
-    extra_sides_inner: int = 0
-    standoff_outer: float = 0.0
-    standoff_inner: float = 0.27
-    standoff_fallback: bool = True
+    gamma_margin: float = option(
+        math.radians(0.05), unit='rad', range=(0.0, math.radians(20.0)),
+        description="Subtracted from the field model's gamma_max of each ring")
+    window_step: float = option(
+        math.radians(5.0), unit='rad', range=(math.radians(0.5), math.radians(45.0)),
+        description='Resolution of the presentation-azimuth scan')
+    window_margin: float = option(
+        math.radians(2.5), unit='rad', range=(0.0, math.radians(45.0)),
+        description='Kept free at each end of a presentation window')
+    target_margin: int = option(
+        1, range=(0, 20),
+        description="Targets needed beyond the tracker's min_targets in the window scan "
+                    '(robustness along the moves)')
+    max_sector: float = option(
+        math.radians(90.0), unit='rad', range=(math.radians(1.0), 2.0 * math.pi),
+        description='Largest sector (caps the positioner turn)')
+    sample_step: float = option(
+        0.03, unit='m', range=(0.001, 0.5),
+        description='Spacing of the verified poses along the moves')
+    iterations: int = option(
+        4, range=(1, 20), description='Re-planning rounds when the verification fails')
+    sector_modes: Tuple[str, ...] = option(
+        ('side', 'sector'), choices=('side', 'sector'), min_items=1,
+        description="Candidate sectorings, tried in turn; the plan with the shortest "
+                    "simulated program wins: 'side' turns the positioner at every posture "
+                    "adjustment, 'sector' keeps the yaw over as many sides as the window "
+                    'holds')
+    extra_sides_outer: int = option(
+        0, range=(0, 100),
+        description="Polygon sides added to every outer ring beyond the field model's "
+                    'count ceil(2 pi / (gamma_max - gamma_margin)); gamma becomes 2 pi / n')
+    extra_sides_inner: int = option(
+        0, range=(0, 100), description='The same for the inner rings')
+    standoff_outer: float = option(
+        0.0, unit='m', range=(0.0, 5.0),
+        description="Viewing distance of the outer rings along the wall normal, inside "
+                    "the scanner's band; 0 = the scanner's standoff")
+    standoff_inner: float = option(
+        0.27, unit='m', range=(0.0, 5.0),
+        description='The same for the inner rings: a shorter distance packs the points of '
+                    'the inner wall, which passes the field faster, densely enough')
+    standoff_fallback: bool = option(
+        True, description='When no verified plan (or no presentation window) exists with '
+                          "these standoffs, plan again with the scanner's standoff on "
+                          'every ring')
 
 
 @dataclass
@@ -169,13 +174,8 @@ def _ring_side_index(n: int) -> np.ndarray:
     return out
 
 
-def _base_yaw(layout: CellLayout) -> float:
-    W0 = layout.world_from_workpiece(0.0)
-    return math.atan2(W0[1, 0], W0[0, 0])
-
-
 def presentation_window(spec: planmod.RingSpec, gamma: float, cone_angle: float,
-                        scanner: ScannerModel, models: CellModels, opts: OptimizeOptions,
+                        scanner: ScannerModel, cell: CellCheck, opts: OptimizeOptions,
                         ) -> Tuple[Optional[Tuple[float, float]], bool]:
     """Presentation azimuths (world) at which a ring's side-0 poses are feasible.
 
@@ -188,12 +188,10 @@ def presentation_window(spec: planmod.RingSpec, gamma: float, cone_angle: float,
     :param gamma: deflection angle, rad.
     :param cone_angle: beta, rad.
     :param scanner: scanner.
-    :param models: cell models.
+    :param cell: the cell check.
     :param opts: options.
     :returns: ``((psi_lo, psi_hi) or None, flip)``.
     """
-    from casescan_scanner_sim.core.executor import tool0_in_base
-    lay, world, tracker, kin = models.layout, models.world, models.tracker, models.kin
     _, pos, rot, _ = planmod.build_ring(spec, gamma, cone_angle, scanner, 0, 0)
     T = np.repeat(np.eye(4)[None], 3, axis=0)
     T[:, :3, :3] = rot[:3]
@@ -201,29 +199,17 @@ def presentation_window(spec: planmod.RingSpec, gamma: float, cone_angle: float,
     T[2, :3, :3] = rot[0]
     T[2, :3, 3] = pos[0] - (pos[1] - pos[0])          # other end of side 0
     az = float(pose_view_azimuth(T[:1])[0])
-    base = _base_yaw(lay)
-    need = int(tracker.min_targets) + int(opts.target_margin)
+    base = cell.workpiece_azimuth()
+    need = int(cell.min_targets) + int(opts.target_margin)
     psis = np.arange(-math.pi, math.pi, opts.window_step)
     ok = np.zeros(len(psis), dtype=bool)
     flip_votes = 0
     for j, psi in enumerate(psis):
         yaw = psi - base - az
-        P, flip = mount_equivalent_poses(T, lay, np.full(3, yaw))
-        good = True
-        for k in range(3):
-            sols = kin.inverse(tool0_in_base(lay, P[k], yaw))
-            found = False
-            for q in sols:
-                world.set_positioner_yaw(yaw)
-                world.set_joints(q)
-                if world.check_collisions(0.0):
-                    continue
-                if tracker.visibility(world.scanner_pose(), world).n_visible >= need:
-                    found = True
-                    break
-            if not found:
-                good = False
-                break
+        P, flip = cell.mount_equivalent(T, np.full(3, yaw))
+        # pose by pose: the first infeasible one decides
+        good = all(cell.pose_feasible(P[k:k + 1], np.full(1, yaw), need)[0]
+                   for k in range(3))
         ok[j] = good
         if good and flip[0]:
             flip_votes += 1
@@ -259,9 +245,9 @@ def _sector_plan(n: int, window: Tuple[float, float], opts: OptimizeOptions,
 
 
 def _assign_yaw(plan: planmod.ScanPlan, sectors: Dict[int, RingSectors],
-                layout: CellLayout) -> np.ndarray:
+                cell: CellCheck) -> np.ndarray:
     """Positioner yaw per pose from the ring sectors (continuous, unwrapped)."""
-    base = _base_yaw(layout)
+    base = cell.workpiece_azimuth()
     n_pose = len(plan)
     yaw = np.full(n_pose, np.nan)
     for ring in plan.rings:
@@ -307,37 +293,13 @@ def _apply_flips(plan: planmod.ScanPlan, sectors: Dict[int, RingSectors]) -> np.
     return tf.quat_from_matrix(R)
 
 
-def verify_plan(plan: Any, models: CellModels, step: float = 0.03
-                ) -> Tuple[bool, List[Tuple[int, str]], ScanSamples, CellMasks, np.ndarray]:
-    """Check a plan with explicit yaw against the cell: reach, contacts, tracking on scans.
-
-    :param plan: plan with ``positioner_yaw``.
-    :param models: cell models.
-    :param step: sample spacing, m.
-    :returns: ``(ok, failures, samples, masks, is_scan)``; failures ``(pose index,
-        reason)``, one per pose.
-    """
-    yaw = np.asarray(plan.positioner_yaw, float)
-    samples, is_scan = motion_samples(plan, yaw, step)
-    masks = cell_masks(samples, models.layout, models.world, models.tracker, models.kin)
-    bad = ~masks.robot_ok | (is_scan & ~masks.tracked)
-    failures: List[Tuple[int, str]] = []
-    seen = set()
-    for k in np.flatnonzero(bad):
-        i = int(samples.pose_index[k])
-        if i not in seen:
-            seen.add(i)
-            failures.append((i, masks.reasons[k] or 'untracked'))
-    return not failures, failures, samples, masks, is_scan
-
-
 def _build(casing: Any, scanner: ScannerModel, options: planmod.PlanOptions,
            specs: List[planmod.RingSpec], gammas: List[float], bounds: List[float],
-           sectors: Dict[int, RingSectors], layout: CellLayout,
+           sectors: Dict[int, RingSectors], cell: CellCheck,
            standoffs: Optional[List[float]] = None) -> planmod.ScanPlan:
     plan = planmod.assemble_plan(casing, scanner, options, specs, gammas, bounds, METHOD,
                                  standoffs=standoffs)
-    yaw = _assign_yaw(plan, sectors, layout)
+    yaw = _assign_yaw(plan, sectors, cell)
     quat = _apply_flips(plan, sectors)
     turns = int(np.count_nonzero(np.abs(np.diff(yaw)) > 1e-9))
     note = (f'optimized: {turns} positioner turns, sectors per ring '
@@ -345,61 +307,48 @@ def _build(casing: Any, scanner: ScannerModel, options: planmod.PlanOptions,
     return replace(plan, positioner_yaw=yaw, quaternions=quat, notes=plan.notes + (note,))
 
 
-def optimize_plan(casing: Any, scanner: ScannerModel, layout: Optional[CellLayout] = None,
+def optimize_plan(casing: Any, scanner: ScannerModel, cell: CellCheck,
                   options: Optional[planmod.PlanOptions] = None,
                   opts: Optional[OptimizeOptions] = None,
-                  models: Optional[CellModels] = None,
                   report: Optional[OptimizeReport] = None) -> planmod.ScanPlan:
     """Plan rings with positioner sectors for a cell (see the module docstring).
 
     :param casing: ``ConeCasing`` or ``MeshCasing``.
     :param scanner: scanner model.
-    :param layout: cell layout (default :func:`~.cell.default_cell`).
+    :param cell: the cell check (for this casing).
     :param options: planner options (``surfaces``, ``speed``, ``adjust_time``,
         compensation, approach distances); the method field is ignored.
     :param opts: optimisation options.
-    :param models: prebuilt cell models for this casing and layout (optional).
     :param report: filled with the decisions and the verification when given.
     :returns: the plan, ``method = 'optimized'``, ``positioner_yaw`` set for every pose.
     :raises PlanningError: when a ring has no feasible presentation azimuth in the cell.
     """
-    layout = layout or default_cell()
     options = replace(options or planmod.PlanOptions(surfaces='both'), method=METHOD)
     opts = opts or OptimizeOptions()
-    for mode in opts.sector_modes:
-        if mode not in ('side', 'sector'):
-            raise PlanningError(f"sector_modes must hold 'side' and/or 'sector', got {mode!r}")
-    own = models is None
-    models = models or CellModels(casing, layout)
-    try:
-        specs, _ = planmod.ring_specs(casing, scanner, options)
-        _ring_scanners(specs, scanner, opts)            # bad options raise, no fallback
-        _ring_gammas(specs, [math.radians(1.0)] * len(specs), opts)
-        candidates = [opts]
-        if opts.standoff_fallback and (opts.standoff_outer or opts.standoff_inner):
-            candidates.append(replace(opts, standoff_outer=0.0, standoff_inner=0.0))
-        for k, cand in enumerate(candidates):
-            last = k == len(candidates) - 1
-            try:
-                plan, rep = _plan_standoffs(casing, scanner, options, cand, models, specs)
-            except PlanningError:
-                if last:
-                    raise
-                continue
-            if rep.verified or last:
-                break
-        if report is not None:
-            for name in ('rings', 'verified', 'failures', 'iterations', 'positioner_turns',
-                         'mode', 'duration', 'standoffs'):
-                setattr(report, name, getattr(rep, name))
-        return plan
-    finally:
-        if own:
-            models.close()
+    specs, _ = planmod.ring_specs(casing, scanner, options)
+    _ring_scanners(specs, scanner, opts)            # bad options raise, no fallback
+    candidates = [opts]
+    if opts.standoff_fallback and (opts.standoff_outer or opts.standoff_inner):
+        candidates.append(replace(opts, standoff_outer=0.0, standoff_inner=0.0))
+    for k, cand in enumerate(candidates):
+        last = k == len(candidates) - 1
+        try:
+            plan, rep = _plan_standoffs(casing, scanner, options, cand, cell, specs)
+        except PlanningError:
+            if last:
+                raise
+            continue
+        if rep.verified or last:
+            break
+    if report is not None:
+        for name in ('rings', 'verified', 'failures', 'iterations', 'positioner_turns',
+                     'mode', 'duration', 'standoffs'):
+            setattr(report, name, getattr(rep, name))
+    return plan
 
 
 def _plan_standoffs(casing: Any, scanner: ScannerModel, options: planmod.PlanOptions,
-                    opts: OptimizeOptions, models: CellModels, specs: List[planmod.RingSpec]
+                    opts: OptimizeOptions, cell: CellCheck, specs: List[planmod.RingSpec]
                     ) -> Tuple[planmod.ScanPlan, OptimizeReport]:
     """Plan every sector mode with the standoffs of ``opts``; the best plan and its report.
 
@@ -407,7 +356,7 @@ def _plan_standoffs(casing: Any, scanner: ScannerModel, options: planmod.PlanOpt
     :param scanner: scanner.
     :param options: planner options.
     :param opts: optimisation options (their standoffs, extra sides, sector modes).
-    :param models: cell models.
+    :param cell: the cell check.
     :param specs: rings.
     :returns: ``(plan, report)``: verified plans first, then the shortest program.
     :raises PlanningError: when a ring has no presentation window.
@@ -420,7 +369,7 @@ def _plan_standoffs(casing: Any, scanner: ScannerModel, options: planmod.PlanOpt
     windows = []
     for k, (spec, g) in enumerate(zip(specs, gammas)):
         window, flip = presentation_window(spec, g, cone.cone_angle, ring_scanners[k],
-                                           models, opts)
+                                           cell, opts)
         if window is None:
             raise PlanningError(
                 f'optimized: ring {k} ({spec.surface}, z = {spec.height:.3f} m) has no '
@@ -431,9 +380,9 @@ def _plan_standoffs(casing: Any, scanner: ScannerModel, options: planmod.PlanOpt
     best: Optional[Tuple[float, planmod.ScanPlan, OptimizeReport]] = None
     for mode in opts.sector_modes:
         rep = OptimizeReport(standoffs=list(standoffs))
-        plan = _optimize_mode(casing, scanner, options, opts, models, specs, gammas,
+        plan = _optimize_mode(casing, scanner, options, opts, cell, specs, gammas,
                               bounds, windows, mode, rep, standoffs)
-        duration = program_duration(plan)
+        duration = cell.program_duration(plan)
         key = (0 if rep.verified else 1, duration)
         if best is None or key < (0 if best[2].verified else 1, best[0]):
             best = (duration, plan, rep)
@@ -467,14 +416,11 @@ def _ring_gammas(specs: List[planmod.RingSpec], bounds: List[float],
     :param bounds: field-model gamma_max per ring, rad.
     :param opts: options (``gamma_margin``, ``extra_sides_outer``, ``extra_sides_inner``).
     :returns: gamma per ring, rad; ``2 pi / (n + extra)`` where sides are added.
-    :raises PlanningError: on a negative number of extra sides.
     """
     out = []
     for spec, b in zip(specs, bounds):
         extra = int(opts.extra_sides_outer if spec.surface == 'outer'
                     else opts.extra_sides_inner)
-        if extra < 0:
-            raise PlanningError(f'extra_sides_{spec.surface} must be >= 0, got {extra}')
         g = max(b - opts.gamma_margin, math.radians(0.5))
         if extra:
             g = 2.0 * math.pi / (planmod.ceil_count(2.0 * math.pi / g) + extra)
@@ -483,25 +429,25 @@ def _ring_gammas(specs: List[planmod.RingSpec], bounds: List[float],
 
 
 def _optimize_mode(casing: Any, scanner: ScannerModel, options: planmod.PlanOptions,
-                   opts: OptimizeOptions, models: CellModels, specs: List[planmod.RingSpec],
+                   opts: OptimizeOptions, cell: CellCheck, specs: List[planmod.RingSpec],
                    gammas: List[float], bounds: List[float],
                    windows: List[Tuple[Tuple[float, float], bool]], mode: str,
                    report: OptimizeReport, standoffs: Optional[List[float]] = None
                    ) -> planmod.ScanPlan:
     """Sector the rings in one mode, build, verify and narrow failing windows."""
-    layout = models.layout
     sectors: Dict[int, RingSectors] = {}
     for k, ((window, flip), g) in enumerate(zip(windows, gammas)):
         n = planmod.ceil_count(2.0 * math.pi / g)
         per, count = _sector_plan(n, window, opts, mode)
         sectors[k] = RingSectors(k, specs[k].surface, window, per, count, flip)
-    plan = _build(casing, scanner, options, specs, gammas, bounds, sectors, layout, standoffs)
+    plan = _build(casing, scanner, options, specs, gammas, bounds, sectors, cell, standoffs)
     for it in range(1, opts.iterations + 1):
         report.iterations = it
-        ok, failures, _, _, _ = verify_plan(plan, models, opts.sample_step)
+        check = cell.verify_plan(plan, opts.sample_step)
+        failures = check.failures
         report.failures = failures[:20]
-        report.verified = ok
-        if ok:
+        report.verified = check.ok
+        if check.ok:
             break
         # narrow the windows of the failing rings by one step on both sides
         for r in sorted({int(plan.ring_index[i]) for i, _ in failures}):
@@ -512,29 +458,47 @@ def _optimize_mode(casing: Any, scanner: ScannerModel, options: planmod.PlanOpti
             per, count = _sector_plan(plan.rings[r].postures,
                                       (lo, hi + 2.0 * opts.window_margin), opts, mode)
             sectors[r] = replace(sec, window=(lo, hi), sides_per_sector=per, sectors=count)
-        plan = _build(casing, scanner, options, specs, gammas, bounds, sectors, layout,
+        plan = _build(casing, scanner, options, specs, gammas, bounds, sectors, cell,
                       standoffs)
     report.rings = [sectors[k] for k in sorted(sectors)]
     report.positioner_turns = int(np.count_nonzero(np.abs(np.diff(plan.positioner_yaw))
                                                    > 1e-9))
     report.mode = mode
-    report.duration = program_duration(plan)
+    report.duration = cell.program_duration(plan)
     return plan
 
 
-def _method_optimized(casing: Any, scanner: ScannerModel,
-                      options: planmod.PlanOptions) -> planmod.ScanPlan:
-    """Registry entry: :func:`optimize_plan` in the default cell."""
-    return optimize_plan(casing, scanner, default_cell(), options)
+class OptimizedMethod:
+    """Method ``'optimized'`` (see the module docstring): :func:`optimize_plan` for the cell."""
+
+    name: ClassVar[str] = METHOD
+    summary: ClassVar[str] = ("gamma_max minus a margin, rings cut into positioner sectors, "
+                              'per-pose positioner yaw, verified against the cell check '
+                              '(IK, collisions, tracker line of sight)')
+    options_type: ClassVar[Type[MethodOptions]] = OptimizeOptions
+    needs_cell: ClassVar[bool] = True
+    cell_verified: ClassVar[bool] = True
+
+    def plan(self, casing: Any, scanner: ScannerModel, plan_options: planmod.PlanOptions,
+             method_options: MethodOptions, cell: Optional[CellCheck]) -> planmod.ScanPlan:
+        """Plan for ``cell`` (see :class:`casescan_planner.core.methods.PlanMethod`).
+
+        :raises PlanningError: without a cell check, or when a ring has no feasible
+            presentation azimuth or the plan cannot be verified.
+        """
+        if cell is None:
+            raise PlanningError("method 'optimized' plans for a cell and needs a cell check")
+        assert isinstance(method_options, OptimizeOptions)
+        report = OptimizeReport()
+        plan = optimize_plan(casing, scanner, cell, plan_options, method_options, report)
+        if not report.verified:
+            first = ', '.join(f'pose {i}: {why}' for i, why in report.failures[:3])
+            raise PlanningError(
+                f"optimized: no plan verified for {cell.name} after {report.iterations} "
+                f'rounds ({len(report.failures)} failing poses, e.g. {first}); change the '
+                'cell or the options (optimized.window_margin, optimized.iterations)')
+        return plan
 
 
-def register() -> None:
-    """Register ``'optimized'`` in the planner's method registry (idempotent)."""
-    planmod.register_method(METHOD, _method_optimized)
-
-
-register()
-
-__all__ = ['OptimizeOptions', 'OptimizeReport', 'RingSectors',
-           'optimize_plan', 'presentation_window', 'verify_plan',
-           'register', 'METHOD']
+__all__ = ['OptimizeOptions', 'OptimizeReport', 'RingSectors', 'OptimizedMethod',
+           'optimize_plan', 'presentation_window', 'METHOD']
