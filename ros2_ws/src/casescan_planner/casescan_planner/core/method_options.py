@@ -77,7 +77,7 @@ class OptionSpec:
         return self.type[:-2] if self.is_array else self.type
 
     def param_spec(self, name: str) -> ParamSpec:
-        """The node parameter of this option (descriptor and reference-page row).
+        """Return the node parameter of this option (descriptor and reference-page row).
 
         :param name: the parameter's name (``<method>.<option>``).
         :returns: the parameter declaration: type from the default, the unit in the
