@@ -167,7 +167,7 @@ def option(default: Any, *, description: str, unit: str = '',
     :returns: a :func:`dataclasses.field` carrying the declaration.
     """
     meta = dict(description=description, unit=unit,
-                range=None if range is None else (float(range[0]), float(range[1])),
+                range=None if range is None else (range[0], range[1]),
                 choices=None if choices is None else tuple(choices), min_items=int(min_items))
     return dataclasses.field(default=default, metadata={_META: meta})
 

@@ -106,12 +106,12 @@ class OptimizeOptions(MethodOptions):
         0, range=(0, 100), description='The same for the inner rings')
     standoff_outer: float = option(
         0.0, unit='m', range=(0.0, 5.0),
-        description="Viewing distance of the outer rings along the wall normal, inside "
-                    "the scanner's band; 0 = the scanner's standoff")
+        description="Viewing distance of the outer rings along the wall normal (0 = the "
+                    "scanner's standoff), inside the scanner's band")
     standoff_inner: float = option(
         0.27, unit='m', range=(0.0, 5.0),
-        description='The same for the inner rings: a shorter distance packs the points of '
-                    'the inner wall, which passes the field faster, densely enough')
+        description='The same for the inner rings (a shorter distance packs the points of '
+                    'the inner wall, which passes the field faster, densely enough)')
     standoff_fallback: bool = option(
         True, description='When no verified plan (or no presentation window) exists with '
                           "these standoffs, plan again with the scanner's standoff on "
