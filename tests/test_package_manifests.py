@@ -100,12 +100,10 @@ IMPORT_KEYS = {
 #: package.xml must name in a comment.
 PIP_ONLY = {'embreex': 'embreex', 'rosbags': 'rosbags', 'lz4': 'rosbags',
             'backports': 'rosbags'}
-#: Imports that break the rules until their fix lands (issue 16: the coverage-estimate test
-#: of the simulator stops importing the report of casescan_bringup, which depends on the
-#: simulator). (package, file, import). Each must still occur: delete it here once fixed.
-PENDING = {
-    ('casescan_scanner_sim', 'test/test_core_coverage_estimate.py', 'casescan_bringup'),
-}
+#: Imports that break the rules until their fix lands: (package, file, import). Each must
+#: still occur: delete it here once fixed. (Empty: the coverage-estimate test of the
+#: simulator no longer imports casescan_bringup's report.)
+PENDING: set = set()
 RUN_TAGS = ('depend', 'exec_depend')
 TEST_TAGS = RUN_TAGS + ('test_depend',)
 

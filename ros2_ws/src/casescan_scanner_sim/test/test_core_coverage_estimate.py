@@ -8,14 +8,14 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
 
-from casescan_bringup.core.coverage import covered_samples
 from casescan_planner.core.casing import paper_casing
+from casescan_planner.core.cell import default_cell
 from casescan_planner.core.plan import paper_options, plan_scan
 from casescan_planner.core.scanner import paper_scanner
 from casescan_scanner_sim.core import coverage_estimate as ce
 from casescan_scanner_sim.core import executor as ex
-from casescan_scanner_sim.core.cell import default_cell
 from casescan_scanner_sim.core.cell_check import SimCellCheck
 from casescan_scanner_sim.core.laser import LaserScanner
 from casescan_scanner_sim.core.plan_samples import plan_yaw
@@ -89,7 +89,8 @@ def test_estimate_matches_executor_on_a_short_plan(models, mesh):
     laser.close()
     pts = np.concatenate(pts).astype(float)         # the short plan sees the outer wall only
     w = grid.walls['outer']
-    measured = covered_samples(w.points, pts, 0.001)
+    # measured: a point of the executor's cloud within 1 mm of the sample (the report's rule)
+    measured = np.isfinite(cKDTree(pts).query(w.points, distance_upper_bound=0.001)[0])
     estimated = est.walls['outer'].level == ce.COVERED
     assert run.stats.tracking_losses == 0 and not run.stats.collisions
     # away from the open ends of the partial ring (where the field edge passes only once)

@@ -11,13 +11,13 @@ import pytest
 from casescan_planner.core import plan as planmod
 from casescan_planner.core.casing import ConeCasing, MeshCasing, casing_from_parameters, \
     paper_casing
+from casescan_planner.core.cell import default_cell
 from casescan_planner.core.methods import get_method
 from casescan_planner.core.plan import PlanOptions, paper_options, plan_scan
 from casescan_planner.core.scanner import paper_scanner
 from casescan_planner.errors import PlanningError
 from casescan_scanner_sim.core import coverage_estimate as ce
 from casescan_scanner_sim.core import optimize as op
-from casescan_scanner_sim.core.cell import default_cell
 from casescan_scanner_sim.core.cell_check import SimCellCheck
 from casescan_scanner_sim.core.motion import program_duration
 from casescan_scanner_sim.core.plan_samples import plan_yaw

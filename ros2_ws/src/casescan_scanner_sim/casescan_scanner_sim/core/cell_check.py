@@ -21,9 +21,9 @@ from typing import Any, List, Optional, Tuple
 
 import numpy as np
 
+from casescan_planner.core.cell import CellLayout, default_cell
 from casescan_planner.core.cell_check import CellMasks, PlanVerification
-from casescan_scanner_sim.core.cell import CellLayout, default_cell
-from casescan_scanner_sim.core.motion import program_duration
+from casescan_scanner_sim.core.motion import cell_motion, program_duration
 from casescan_scanner_sim.core.plan_samples import motion_samples, plan_yaw
 from casescan_scanner_sim.core.reach import mount_equivalent_poses
 
@@ -32,8 +32,9 @@ class SimCellCheck:
     """Cell check of the simulated cell holding one casing (see the module docstring).
 
     :param casing: casing (its mesh at 10 mm for the collision world).
-    :param layout: cell layout (default :func:`~.cell.default_cell`).
-    :param name: name of the cell in messages.
+    :param layout: the cell description (default
+        :func:`casescan_planner.core.cell.default_cell`).
+    :param name: name of the cell in messages (default the description's name).
     """
 
     def __init__(self, casing: Any, layout: Optional[CellLayout] = None,
@@ -44,9 +45,9 @@ class SimCellCheck:
         from casescan_scanner_sim.core.world import SimWorld
         mesh = casing.mesh(0.01)
         self.layout = layout if layout is not None else default_cell()
-        self.name = name or ('default cell' if layout is None else 'cell')
+        self.name = name or self.layout.name
         self.world = SimWorld(self.layout, mesh)
-        self.tracker = TrackerModel(self.layout.tracker)
+        self.tracker = TrackerModel.from_cell(self.layout)
         self.kin = OPWKinematics()
         self.min_targets = int(self.tracker.min_targets)
 
@@ -159,20 +160,20 @@ class SimCellCheck:
         return PlanVerification(not failures, failures, len(samples), self.name)
 
     def program_duration(self, plan: Any) -> float:
-        """Duration of the plan's robot program with the simulator's motion limits, s."""
-        return program_duration(plan)
+        """Duration of the plan's robot program with the cell's turntable limits, s."""
+        return program_duration(plan, cell_motion(self.layout))
 
 
 def make_cell_check(casing: Any, cell: Optional[CellLayout] = None) -> SimCellCheck:
     """Entry point of ``casescan_planner.cell_checks``: the simulated cell for a casing.
 
     :param casing: the casing.
-    :param cell: the cell description: a :class:`~.cell.CellLayout` (None = the default
-        cell, :func:`~.cell.default_cell`).
+    :param cell: the cell description: a :class:`casescan_planner.core.cell.CellLayout`
+        (None = the default cell; a cell file is read with ``load_cell``).
     :returns: the cell check (the caller closes it).
     :raises CellError: when ``cell`` is not a cell layout.
     """
-    from casescan_scanner_sim.errors import CellError
+    from casescan_planner.errors import CellError
     if cell is not None and not isinstance(cell, CellLayout):
         raise CellError(f'the simulator cell check takes a CellLayout (or None for the '
                         f'default cell), got {type(cell).__name__}')

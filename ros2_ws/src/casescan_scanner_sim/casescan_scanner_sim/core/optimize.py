@@ -56,7 +56,7 @@ from casescan_planner.core.method_options import MethodOptions, option
 from casescan_planner.core.scanner import ScannerModel
 from casescan_planner.errors import PlanningError
 
-from casescan_scanner_sim.core.cell import pose_view_azimuth
+from casescan_planner.core.cell import pose_view_azimuth
 
 METHOD = 'optimized'
 
