@@ -150,7 +150,10 @@ def test_running_nodes_declare_their_reference_tables(graph: dict, ros: rh.RosTe
 
     from casescan_common.core.params import TYPE_NAMES
 
-    specs = {s.name: s for s in importlib.import_module(TABLES[key]).PARAMETERS}
+    module = importlib.import_module(TABLES[key])
+    table = module.declared_parameters() if hasattr(module, 'declared_parameters') \
+        else module.PARAMETERS
+    specs = {s.name: s for s in table}
     client = rh.ParamClient(ros, rh.node_fqn(key, NS))
     assert set(client.names()) - RCLPY_PARAMS == set(specs)
     descriptors = client.describe(sorted(specs))
