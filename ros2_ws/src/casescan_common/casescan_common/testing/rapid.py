@@ -20,11 +20,10 @@ Data layouts (ABB RAPID reference, the data types used by the export):
 """
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass, field
 from typing import Any, Dict, List, Optional, Tuple
-
-import numpy as np
 
 #: A robtarget quaternion must have this unit norm within this tolerance (RAPID accepts a
 #: slightly unnormalised one; the export writes 7 decimals).
@@ -45,14 +44,14 @@ class RapidSyntaxError(ValueError):
 class RobTarget:
     """A ``robtarget`` constant.
 
-    :ivar position_mm: (3,) translation in the work object, mm.
-    :ivar quat_wxyz: (4,) orientation ``[q1, q2, q3, q4]`` = (w, x, y, z).
+    :ivar position_mm: translation (x, y, z) in the work object, mm.
+    :ivar quat_wxyz: orientation ``[q1, q2, q3, q4]`` = (w, x, y, z).
     :ivar robconf: (4,) axis configuration.
     :ivar extax: (6,) external axes (9E+09 = not used).
     """
 
-    position_mm: np.ndarray
-    quat_wxyz: np.ndarray
+    position_mm: Tuple[float, ...]
+    quat_wxyz: Tuple[float, ...]
     robconf: Tuple[float, ...]
     extax: Tuple[float, ...]
 
@@ -171,9 +170,9 @@ def _numbers(value: Any, n: int, what: str) -> Tuple[float, ...]:
 def _robtarget(name: str, value: Any) -> RobTarget:
     if not isinstance(value, list) or len(value) != 4:
         raise RapidSyntaxError(f'robtarget {name} must have 4 components, got {value!r}')
-    pos = np.array(_numbers(value[0], 3, f'{name}.trans'))
-    quat = np.array(_numbers(value[1], 4, f'{name}.rot'))
-    if abs(float(np.linalg.norm(quat)) - 1.0) > QUAT_NORM_TOLERANCE:
+    pos = _numbers(value[0], 3, f'{name}.trans')
+    quat = _numbers(value[1], 4, f'{name}.rot')
+    if abs(math.sqrt(sum(q * q for q in quat)) - 1.0) > QUAT_NORM_TOLERANCE:
         raise RapidSyntaxError(f'robtarget {name}: quaternion {quat} is not of unit length')
     return RobTarget(position_mm=pos, quat_wxyz=quat,
                      robconf=_numbers(value[2], 4, f'{name}.robconf'),
