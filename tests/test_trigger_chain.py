@@ -14,7 +14,7 @@ from typing import Any, List, Tuple
 
 NS = '/casescan'
 SIM_PARAMS = {'trigger_source': 'io', 'time_scale': 2.0, 'point_rate': 6000.0, 'seed': 3,
-              'casing.height': 0.2, 'casing.with_features': False, 'use_sim_time': False}
+              'use_sim_time': False}
 PLANNER_PARAMS = {'casing.height': 0.2, 'casing.with_features': False,
                   'plan.surfaces': 'outer', 'motion.speed': 0.2,
                   'plan.deflection_angles': [0.14]}

@@ -47,8 +47,7 @@ def graph(ros: rh.RosTestNode, tmp_path_factory: pytest.TempPathFactory
     try:
         nodes.start('planner', 'planner', namespace=NS)
         nodes.start('io', 'io', namespace=NS)
-        nodes.start('sim', 'sim', namespace=NS, params={'trigger_source': 'plan',
-                                                        'casing.with_features': False})
+        nodes.start('sim', 'sim', namespace=NS, params={'trigger_source': 'plan'})
         nodes.start('recorder', 'recorder', namespace=NS, params={'bag_path': str(bag)})
         rh.wait_nodes(ros, [rh.node_fqn(k, NS) for k in rh.NODES],
                       list(nodes.procs.values()), 60.0)
@@ -61,9 +60,8 @@ def graph(ros: rh.RosTestNode, tmp_path_factory: pytest.TempPathFactory
 
 
 # ----------------------------------------------------------------------------- parameters
-#: Simulator parameters whose bad values it accepts today (known simulator bugs, not
-#: fixable here): they are checked by the strict xfail test below instead.
-SIM_KNOWN = {('casing.mesh_file', 'missing file')}
+#: Simulator parameters whose bad values it accepts today (known simulator bugs): none.
+SIM_KNOWN: frozenset = frozenset()
 
 
 def _category(label: str) -> str:
@@ -174,18 +172,21 @@ def test_running_nodes_declare_their_reference_tables(graph: dict, ros: rh.RosTe
                  else spec.default), name
 
 
-def test_sim_rejects_a_missing_mesh_file(graph: dict, ros: rh.RosTestNode) -> None:
-    """casing.mesh_file = a missing file must be refused at once, the old value kept."""
+def test_sim_rejects_a_missing_cell_file(graph: dict, ros: rh.RosTestNode) -> None:
+    """cell_file = a missing file must be refused at once, the old value kept.
+
+    (The simulator takes its casing from each plan; its file parameter is the cell file.)
+    """
     client = rh.ParamClient(ros, rh.node_fqn('sim', NS))
-    before = client.get(['casing.mesh_file'])['casing.mesh_file']
+    before = client.get(['cell_file'])['cell_file']
     try:
-        res = client.set('casing.mesh_file', rh.pvalue('string', '/nonexistent/casing.stl'))
-        ok = not res.successful and bool(res.reason)
-        TABLE.add('sim casing.mesh_file = missing file',
-                  'refused' if ok else 'ACCEPTED')
+        res = client.set('cell_file', rh.pvalue('string', '/nonexistent/cell.yaml'))
+        ok = not res.successful and 'cannot read cell file' in res.reason
+        TABLE.add('sim cell_file = missing file', 'refused' if ok else 'ACCEPTED')
         assert ok, res
+        assert rh.same_value(client.get(['cell_file'])['cell_file'], before)
     finally:
-        client.set('casing.mesh_file', before)
+        client.set('cell_file', before)
 
 
 # ----------------------------------------------------------------------------- PlanScan
@@ -413,7 +414,7 @@ def test_execute_scan_bad_goals_then_a_good_one(ros: rh.RosTestNode) -> None:
     with nodes:
         sim = nodes.start('sim', 'sim', namespace=GOAL_NS,
                           params={'trigger_source': 'plan', 'time_scale': 0.0,
-                                  'point_rate': 12000.0, 'casing.with_features': False})
+                                  'point_rate': 12000.0})
         rh.wait_nodes(ros, [rh.node_fqn('sim', GOAL_NS)], [sim], 30.0)
         client = ActionClient(ros.node, ExecuteScan, f'{GOAL_NS}/execute_scan')
         rh.wait_for(ros, client.server_is_ready, 15.0, 'execute_scan server')

@@ -64,8 +64,7 @@ class FaultRun:
                          params={'heartbeat_timeout': 5.0, **(io_params or {})})
         self.nodes.start('sim', 'sim', namespace=ns,
                          params={'trigger_source': 'io', 'time_scale': 1.0,
-                                 'point_rate': 20000.0, 'seed': 3,
-                                 'casing.with_features': False})
+                                 'point_rate': 20000.0, 'seed': 3})
         rh.wait_nodes(ros, [rh.node_fqn(k, ns) for k in ('recorder', 'io', 'sim')],
                       list(self.nodes.procs.values()), 60.0)
         node = ros.node

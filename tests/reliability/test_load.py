@@ -59,8 +59,7 @@ def _run_load(ros: rh.RosTestNode, tmp: Path, ns: str, segments: int) -> dict[st
                           params={'bag_path': str(bag), 'status_period': 0.2})
         sim = nodes.start('sim', 'sim', namespace=ns,
                           params={'trigger_source': 'plan', 'time_scale': 1.0,
-                                  'point_rate': FULL_RATE, 'casing.with_features': False,
-                                  'noise': False})
+                                  'point_rate': FULL_RATE, 'noise': False})
         rh.wait_nodes(ros, [rh.node_fqn('recorder', ns), rh.node_fqn('sim', ns)],
                       [rec, sim], 60.0)
         echo = {'clouds': 0, 'points': 0}

@@ -41,7 +41,7 @@ def test_idle_nodes_stop_cleanly(ros_node: rh.RosTestNode, tmp_path: Path,
     with nodes:
         nodes.start('planner', 'planner', namespace=ns)
         nodes.start('io', 'io', namespace=ns)
-        nodes.start('sim', 'sim', namespace=ns, params={'casing.with_features': False})
+        nodes.start('sim', 'sim', namespace=ns)
         nodes.start('recorder', 'recorder', namespace=ns,
                     params={'bag_path': str(tmp_path / 'bag')})
         rh.wait_nodes(ros_node, [rh.node_fqn(k, ns) for k in rh.NODES],
@@ -67,8 +67,7 @@ def test_sim_mid_goal_stops_cleanly(ros_node: rh.RosTestNode, sig: signal.Signal
     nodes = rh.NodeSet()
     with nodes:
         sim = nodes.start('sim', 'sim', namespace=ns,
-                          params={'trigger_source': 'plan', 'time_scale': 1.0,
-                                  'casing.with_features': False})
+                          params={'trigger_source': 'plan', 'time_scale': 1.0})
         rh.wait_nodes(ros_node, [rh.node_fqn('sim', ns)], [sim], 30.0)
         client = ActionClient(ros_node.node, ExecuteScan, f'{ns}/execute_scan')
         rh.wait_for(ros_node, client.server_is_ready, 15.0, 'execute_scan server')

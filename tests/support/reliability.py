@@ -438,16 +438,24 @@ def make_plan(segments: int = 2, length: float = 0.12, z0: float = 0.30,
 
     Approach, then ``segments`` scan moves of ``length`` m (alternating direction, each at
     a height ``pitch`` above the previous, joined by rises), then a retreat. Independent of
-    the planner, so the fault tests exercise the I/O chain, not the planner.
+    the planner, so the fault tests exercise the I/O chain, not the planner. It names the
+    casing (the paper's cone without features) and the scanner (the paper's) the simulator
+    measures; no cell (it runs in any cell).
 
     :returns: casescan_msgs/ScanPlan.
     """
     from casescan_msgs.msg import ScanPlan
     from geometry_msgs.msg import Pose
 
+    from casescan_planner.conversions import casing_to_msg, scanner_to_msg
+    from casescan_planner.core.casing import paper_casing
+    from casescan_planner.core.scanner import paper_scanner
+
     msg = ScanPlan()
     msg.header.frame_id = 'workpiece'
     msg.method = 'reliability-test'
+    msg.casing = casing_to_msg(paper_casing(with_features=False), 'workpiece')
+    msg.scanner = scanner_to_msg(paper_scanner())
     msg.speed, msg.adjust_time = 0.04, 0.5
     kinds, trig, stops = [], [], []
     half = length / 2

@@ -32,7 +32,7 @@ from casescan_planner.core.methods import method_names
 
 from .conversions import plan_request
 from .core.session_runs import RunLog, recorder_loss
-from .core.sessionconf import casing_parameters, load_config
+from .core.sessionconf import load_config
 from .core.supervisor import Supervisor
 from .errors import BringupError, SessionError, SimulatorDied
 from .goal import GoalRunner
@@ -73,7 +73,7 @@ def node_commands(config: dict[str, Any], namespace: str, bag: Path,
 
     The recorder comes first (it must hold every message), then io, sim and planner with
     their params files from ``config_dir``; the simulator also gets the session's time
-    scale, point rate and casing.
+    scale and point rate (it takes the casing and the scanner from the plan).
     """
     s = config['session']
     recorder = [str(executable('casescan_bringup', 'recorder')), *ros_args(
@@ -81,8 +81,7 @@ def node_commands(config: dict[str, Any], namespace: str, bag: Path,
                                      'flush_period': float(s['recorder']['flush_period'])})]
     commands = [('recorder', 'casescan_recorder', recorder)]
     params = {'sim': {'time_scale': float(s['time_scale']),
-                      'point_rate': float(s['point_rate']),
-                      **{f'casing.{k}': v for k, v in casing_parameters(config).items()}}}
+                      'point_rate': float(s['point_rate'])}}
     for key in ('io', 'sim', 'planner'):
         spec = s['nodes'][key]
         params_file = config_dir / spec.get('params_file', '')

@@ -32,13 +32,7 @@
     frame_id: workpiece
     seed: 1
     snapshot_dir: /tmp/casescan_snapshots
-    casing:
-      bottom_radius: 0.425
-      height: 0.60
-      cone_angle: 0.12435499454676144   # atan(1/8) = 7.125 deg
-      wall_thickness: 0.004
-      mesh_file: ''
-      with_features: true
+    casing:                      # the casing and the scanner come with each plan
       mesh_spacing: 0.01
     cell_file: ''                # '' = the default cell (config/cell.yaml); or a cell file
     tracker:                     # measurement noise (the volume and min_targets: cell file)

@@ -17,9 +17,27 @@ float64 cone_angle
 # Nominal wall thickness (design, normal to the wall, before chemical milling), m.
 float64 wall_thickness
 
-# Optional mesh of the real part (STL, OBJ or PLY, in metres, workpiece frame).
-# Empty: the parametric cone above is the casing.
+# Optional mesh of the real part (STL, OBJ or PLY; m or mm, any placement: its axis is fitted
+# and the mesh moved to the workpiece frame). Empty: the parametric cone above is the casing.
 string mesh_file
 
 # Parametric casing only: add the chemically milled features (ribs, bosses, pockets).
 bool with_features
+
+# Identity of the casing (casescan_planner.core.identity): its name, the SHA-256 of its
+# content and what was hashed: "mesh file" (the file's bytes), "mesh" (vertex and face
+# arrays), "parameters" (the fields above, features included) or "section list" (the
+# definition below). A reader that builds the casing again checks its hash. Empty: not given.
+string name
+string sha256
+string identity_source
+
+# Mesh casing: the fitted file -> workpiece transform (4 x 4, row-major; rotation, the unit
+# scale of m or mm files, translation), so a reader checks that its own fit of the file is
+# the same. Empty for other casings.
+float64[] mesh_transform
+
+# Casing from a list of sections: its validated definition as canonical JSON (SI units,
+# casescan_planner.core.sections); the fields above then hold its single-cone view (zeros
+# when none exists). '' for other casings.
+string sections

@@ -43,3 +43,9 @@ float64 rise_length
 float64 path_length
 uint32 posture_count
 float64 estimated_duration
+
+# Identity of the cell the plan was made and verified for: the cell's name and the SHA-256 of
+# its normalised description (casescan_planner.core.cell, docs/cells.md). Empty: a plan not
+# made for a cell (methods "paper", "model"), which runs in any cell.
+string cell_name
+string cell_sha256

@@ -4,6 +4,7 @@ Every conversion fills every field of the message. SI units throughout.
 """
 from __future__ import annotations
 
+import json
 import math
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
@@ -19,50 +20,122 @@ from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from casescan_planner.core.casing import ConeCasing, MeshCasing, casing_from_parameters
+from casescan_planner.core.cell import CellIdentity
+from casescan_planner.core.identity import CasingIdentity, hash_definition
 from casescan_planner.core.kinds import (ADJUST, APPROACH, RETREAT, RISE, SCAN, SURFACES,
                                          SegmentKind, surface_code, surface_name)
 from casescan_planner.core.plan import PlanOptions, Ring, ScanPlan
 from casescan_planner.core.scanner import ScannerModel
-from casescan_planner.errors import PlannerError
+from casescan_planner.core.sections import ProfileCasing, profile_from_definition
+from casescan_planner.errors import CasingError, PlannerError
 
 SCANNER_FIELDS = ('standoff', 'standoff_min', 'standoff_max', 'field_width', 'field_height',
                   'fan_angle', 'sector_angle', 'accuracy', 'point_rate')
 
 
 # ---------------------------------------------------------------- casing / scanner
-def casing_to_msg(casing: 'ConeCasing | MeshCasing', frame_id: str = '') -> CasingGeometry:
-    """Casing -> ``casescan_msgs/CasingGeometry``.
+#: Largest difference accepted between a mesh casing's fitted transform in a message and a
+#: fit of the same file here (the fit is deterministic; this absorbs printing only).
+MESH_TRANSFORM_TOLERANCE = 1e-9
 
-    :param casing: the casing (a mesh casing reports its fitted cone and its file).
+
+def casing_to_msg(casing: Any, frame_id: str = '') -> CasingGeometry:
+    """Casing -> ``casescan_msgs/CasingGeometry`` (geometry and identity).
+
+    A parametric cone gives its parameters; a mesh casing its file, fitted single cone and
+    file -> workpiece transform; a section-list casing its definition (JSON) and single cone
+    (zeros when none exists). Every casing gives its identity (name, hash, source).
+
+    :param casing: ``ConeCasing``, ``MeshCasing`` or ``ProfileCasing``.
     :param frame_id: frame id ('' = the casing's own).
     :returns: the message.
     """
-    cone = casing.cone
     msg = CasingGeometry()
-    msg.frame_id = frame_id or cone.frame_id
-    msg.bottom_radius = float(cone.bottom_radius)
-    msg.height = float(cone.height)
-    msg.cone_angle = float(cone.cone_angle)
-    msg.wall_thickness = float(cone.wall_thickness)
-    msg.mesh_file = str(getattr(casing, 'path', '') or '')
-    msg.with_features = bool(len(getattr(casing, 'features', ())) > 0)
+    msg.frame_id = frame_id or str(getattr(casing, 'frame_id', '') or 'workpiece')
+    try:
+        cone = casing.cone
+    except CasingError:
+        cone = None                                 # no single cone: the profile speaks
+    if cone is not None:
+        msg.bottom_radius = float(cone.bottom_radius)
+        msg.height = float(cone.height)
+        msg.cone_angle = float(cone.cone_angle)
+        msg.wall_thickness = float(cone.wall_thickness)
+    msg.mesh_file = str(getattr(casing, 'path', '') or '') if isinstance(casing, MeshCasing) \
+        else ''
+    msg.with_features = bool(len(getattr(casing, 'features', ()) or ()) > 0) \
+        if isinstance(casing, ConeCasing) else False
+    ident = getattr(casing, 'identity', None)
+    if ident is not None:
+        msg.name, msg.sha256, msg.identity_source = ident.name, ident.sha256, ident.source
+    if isinstance(casing, MeshCasing):
+        msg.mesh_transform = [float(v) for v in np.asarray(casing.model.axis.matrix).ravel()]
+    if isinstance(casing, ProfileCasing):
+        msg.sections = json.dumps(casing.definition, sort_keys=True, separators=(',', ':'))
     return msg
 
 
-def casing_from_msg(msg: CasingGeometry, default_frame: str = 'workpiece'
-                    ) -> 'ConeCasing | MeshCasing':
-    """``CasingGeometry`` -> casing (parametric cone, with features if asked, or a mesh).
+def casing_from_msg(msg: Any, default_frame: str = 'workpiece') -> Any:
+    """``CasingGeometry`` -> casing, checked against the identity the message carries.
 
-    :param msg: the message.
+    A section list (``sections``) builds that casing; a ``mesh_file`` loads the mesh (kept
+    for the same file content, :func:`~casescan_planner.core.casing.load_mesh_casing`);
+    otherwise the parameters build the cone (with the paper's features scaled to it if
+    asked). When the message gives a hash, the casing built here must have the same one:
+    a mesh file changed since the plan was made, or parameters that no longer build the
+    same casing, are refused; a mesh whose fit here differs from the message's transform
+    too. Messages without identity (older bags) are not checked.
+
+    :param msg: the message (rclpy or rosbags).
     :param default_frame: frame id when ``msg.frame_id`` is empty.
-    :returns: the casing.
-    :raises PlannerError: on invalid geometry or a bad mesh file.
+    :returns: ``ConeCasing``, ``MeshCasing`` or ``ProfileCasing``.
+    :raises PlannerError: on invalid geometry, a bad mesh file, or an identity mismatch.
     """
-    return casing_from_parameters(float(msg.bottom_radius), float(msg.height),
-                                  float(msg.cone_angle), float(msg.wall_thickness),
-                                  mesh_file=str(msg.mesh_file),
-                                  with_features=bool(msg.with_features),
-                                  frame_id=msg.frame_id or default_frame)
+    frame = str(msg.frame_id) or default_frame
+    sections = str(getattr(msg, 'sections', '') or '')
+    if sections:
+        casing: Any = _profile_casing(sections, frame)
+    else:
+        casing = casing_from_parameters(float(msg.bottom_radius), float(msg.height),
+                                        float(msg.cone_angle), float(msg.wall_thickness),
+                                        mesh_file=str(msg.mesh_file),
+                                        with_features=bool(msg.with_features),
+                                        frame_id=frame)
+    sha = str(getattr(msg, 'sha256', '') or '')
+    if sha and casing.identity.sha256 != sha:
+        what = {'mesh file': f'the mesh file {msg.mesh_file} changed since the plan was made',
+                'parameters': 'these parameters build another casing here (another casescan '
+                              'version?)',
+                'section list': 'the section list builds another casing here'}.get(
+            casing.identity.source, 'the casing built here is another one')
+        raise CasingError(f'casing {getattr(msg, "name", "") or casing.identity.name!r}: '
+                          f'{what}: its hash is sha256:{casing.identity.short}, the plan was '
+                          f'made for sha256:{sha[:12]}; plan again for this casing')
+    transform = np.asarray(getattr(msg, 'mesh_transform', ()), dtype=float).reshape(-1)
+    if isinstance(casing, MeshCasing) and transform.size:
+        here = np.asarray(casing.model.axis.matrix, dtype=float)
+        if transform.size != 16 or not np.allclose(transform.reshape(4, 4), here, rtol=0.0,
+                                                   atol=MESH_TRANSFORM_TOLERANCE):
+            raise CasingError(f'casing mesh {msg.mesh_file}: the fitted file -> workpiece '
+                              'transform here differs from the one in the plan; plan again '
+                              'with this casescan version')
+    return casing
+
+
+def _profile_casing(text: str, frame: str) -> Any:
+    """Build a section-list casing from its canonical definition (JSON) in a message."""
+    try:
+        definition = json.loads(text)
+        profile = profile_from_definition(definition, where='CasingGeometry.sections')
+        ident = CasingIdentity(str(definition['name']), hash_definition(definition),
+                               'section list')
+    except CasingError:
+        raise
+    except (ValueError, KeyError, TypeError, IndexError) as exc:
+        raise CasingError(f'CasingGeometry.sections is not a section-list definition: '
+                          f'{type(exc).__name__}: {exc}') from exc
+    return ProfileCasing(profile=profile, identity=ident, definition=definition,
+                         frame_id=frame)
 
 
 def scanner_to_msg(scanner: ScannerModel) -> ScannerModelMsg:
@@ -97,12 +170,13 @@ def scanner_msg_is_empty(msg: ScannerModelMsg) -> bool:
 
 
 def casing_msg_is_empty(msg: CasingGeometry) -> bool:
-    """Whether a casing message is all zero with no mesh (= "use the default").
+    """Whether a casing message is all zero with no mesh and no sections (= "use the default").
 
     :param msg: the message.
     :returns: True if it carries no geometry.
     """
-    return (not msg.mesh_file and msg.bottom_radius == 0.0 and msg.height == 0.0
+    return (not msg.mesh_file and not str(getattr(msg, 'sections', '') or '')
+            and msg.bottom_radius == 0.0 and msg.height == 0.0
             and msg.cone_angle == 0.0 and msg.wall_thickness == 0.0)
 
 
@@ -189,6 +263,8 @@ def plan_to_msg(plan: ScanPlan, stamp: Optional[Time] = None, frame_id: str = ''
     msg.path_length = float(plan.path_length)
     msg.posture_count = int(plan.posture_count)
     msg.estimated_duration = float(plan.estimated_duration)
+    if plan.cell is not None:
+        msg.cell_name, msg.cell_sha256 = plan.cell.name, plan.cell.sha256
     return msg
 
 
@@ -250,9 +326,10 @@ def plan_from_msg(msg: Any) -> ScanPlan:
 
     Works on every object with the message's field names: rclpy messages (``scan_plan``
     subscribers, action goals) and messages deserialized by rosbags from a bag (the report).
-    Everything the message holds is kept: casing (built from ``msg.casing``; a mesh casing
-    needs its file readable here), scanner, rings with their standoffs, per-pose kinds,
-    trigger flags, ring indices and positioner yaw, totals, method and frame. An empty
+    Everything the message holds is kept: casing (built from ``msg.casing`` and checked
+    against its identity, :func:`casing_from_msg`; a mesh casing needs its file readable
+    here), scanner, rings with their standoffs, per-pose kinds, trigger flags, ring indices
+    and positioner yaw, totals, method, frame and the cell identity. An empty
     ``CasingGeometry`` gives ``casing=None``, an all-zero ``ScannerModel`` ``scanner=None``
     (hand-made plans). A plan without poses decodes to a plan of length 0.
 
@@ -279,6 +356,9 @@ def plan_from_msg(msg: Any) -> ScanPlan:
     casing = None if casing_msg_is_empty(msg.casing) else \
         casing_from_msg(msg.casing, frame or 'workpiece')
     scanner = None if scanner_msg_is_empty(msg.scanner) else scanner_from_msg(msg.scanner)
+    # bags recorded before ScanPlan had the cell fields decode without a cell
+    cell_sha = str(getattr(msg, 'cell_sha256', '') or '')
+    cell = CellIdentity(str(getattr(msg, 'cell_name', '') or ''), cell_sha) if cell_sha else None
     rings = [_ring_from_msg(r, k, pos) for k, r in enumerate(msg.rings)]
     seg = np.concatenate([[0.0], np.linalg.norm(np.diff(pos, axis=0), axis=1)]) if n else \
         np.zeros(0)
@@ -292,7 +372,7 @@ def plan_from_msg(msg: Any) -> ScanPlan:
                     adjust_time=float(msg.adjust_time), method=str(msg.method),
                     casing=casing, scanner=scanner, transfer_length=transfer,
                     scan_length_eq2=float(sum(r.scan_length_eq2 for r in rings)),
-                    notes=tuple(getattr(casing, 'notes', ())), frame_id=frame)
+                    notes=tuple(getattr(casing, 'notes', ())), frame_id=frame, cell=cell)
 
 
 def plan_to_pose_array(plan: ScanPlan, stamp: Optional[Time] = None, frame_id: str = ''

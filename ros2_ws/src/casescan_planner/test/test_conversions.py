@@ -175,3 +175,86 @@ def test_bad_plan_messages_are_refused_with_the_field(change, words):
     change(msg)
     with pytest.raises(PlannerError, match=re.escape(words)):
         plan_from_msg(msg)
+
+
+# ---------------------------------------------------------------- identities
+def test_plan_carries_the_cell_and_casing_identity(planned):
+    from casescan_planner.core.cell import default_cell
+    cell = default_cell().identity
+    plan = replace(planned, cell=cell)
+    msg = plan_to_msg(plan)
+    assert (msg.cell_name, msg.cell_sha256) == (cell.name, cell.sha256)
+    ident = plan.casing.identity
+    assert (msg.casing.name, msg.casing.sha256, msg.casing.identity_source) == \
+        (ident.name, ident.sha256, 'parameters')
+    for decoded in (plan_from_msg(msg), plan_from_msg(_via_rosbags(msg))):
+        assert decoded.cell == cell
+        assert decoded.casing.identity == ident
+    assert plan_from_msg(plan_to_msg(planned)).cell is None
+
+
+def test_a_casing_that_is_not_the_plans_is_refused(planned):
+    """Parameters that build another casing than the hash says: refused, naming both."""
+    msg = plan_to_msg(planned)
+    msg.casing.with_features = False            # the features are part of the identity
+    with pytest.raises(PlannerError, match='these parameters build another casing') as info:
+        plan_from_msg(msg)
+    assert planned.casing.identity.short in str(info.value)
+    msg.casing.sha256 = ''                      # no identity given (older bags): no check
+    assert plan_from_msg(msg).casing.features == ()
+
+
+def test_mesh_casing_travels_as_file_hash_and_transform(tmp_path):
+    from casescan_planner.core import casing as casing_mod
+    path = tmp_path / 'tilted.stl'
+    mesh = ConeCasing(0.3, 0.4, math.radians(10), 0.005).mesh(0.02)
+    T = np.eye(4)
+    T[:3, :3] = np.array([[1, 0, 0], [0, 0, -1], [0, 1, 0]], dtype=float)   # axis along -y
+    T[:3, 3] = (0.1, 0.2, 0.3)
+    mesh.apply_transform(T)
+    mesh.apply_scale(1000.0)                                            # a file in mm
+    mesh.export(str(path))
+    casing = casing_from_parameters(0, 0, 0, 0, mesh_file=str(path))
+    msg = plan_to_msg(plan_scan(casing, paper_scanner(),
+                                PlanOptions(method='model', surfaces='outer')))
+    M = np.array(msg.casing.mesh_transform).reshape(4, 4)
+    np.testing.assert_allclose(M, casing.model.axis.matrix, atol=0.0)
+    # the transform takes the file's points onto the workpiece mesh (mm -> m, axis -> z)
+    file_pts = np.asarray(mesh.vertices[:50])
+    back = file_pts @ M[:3, :3].T + M[:3, 3]
+    ref = casing.wall_mesh
+    d, _ = __import__('scipy.spatial', fromlist=['cKDTree']).cKDTree(ref.vertices).query(back)
+    assert d.max() < 1e-6
+    assert msg.casing.identity_source == 'mesh file' and len(msg.casing.sha256) == 64
+    # decoded twice: the second time from the cache (same object)
+    first = plan_from_msg(msg).casing
+    assert plan_from_msg(msg).casing is first
+    # a transform that is not this fit's: refused
+    bad = plan_to_msg(plan_from_msg(msg))
+    bad.casing.mesh_transform = list(np.eye(4).ravel())
+    with pytest.raises(PlannerError, match='transform here differs'):
+        plan_from_msg(bad)
+    # the file changed since the plan was made: refused, naming the file
+    ConeCasing(0.3, 0.45, math.radians(10), 0.005).mesh(0.02).export(str(path))
+    with pytest.raises(PlannerError, match='changed since the plan was made') as info:
+        plan_from_msg(msg)
+    assert str(path) in str(info.value)
+    assert casing_mod.MESH_CACHE_SIZE >= 1
+
+
+def test_section_list_casing_travels_as_its_definition():
+    from casescan_planner.core.sections import ProfileCasing
+    src = Path(__file__).resolve().parents[1] / 'config' / 'casing_sections.yaml'
+    casing = ProfileCasing.from_yaml(str(src))
+    from casescan_planner.conversions import casing_from_msg, casing_to_msg
+    msg = casing_to_msg(casing)
+    assert msg.identity_source == 'section list' and msg.sections
+    back = casing_from_msg(msg)
+    assert isinstance(back, ProfileCasing) and back.identity == casing.identity
+    np.testing.assert_array_equal(back.profile.vertices, casing.profile.vertices)
+    msg.sections = msg.sections.replace('"flip":false', '"flip":true')
+    with pytest.raises(PlannerError):
+        casing_from_msg(msg)
+    msg.sections = '{"name": "x"}'
+    with pytest.raises(PlannerError, match='CasingGeometry.sections'):
+        casing_from_msg(msg)

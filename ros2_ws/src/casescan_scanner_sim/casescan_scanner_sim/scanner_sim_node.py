@@ -42,9 +42,8 @@ from tf2_msgs.msg import TFMessage
 from casescan_common.core.params import ParamSpec
 from casescan_common.node import run_node
 from casescan_common.params import declare_parameters
-from casescan_planner.conversions import plan_from_msg
+from casescan_planner.conversions import SCANNER_FIELDS, plan_from_msg
 from casescan_planner.core.kinds import SCAN
-from casescan_planner.core.casing import paper_casing
 from casescan_planner.core.plan import ScanPlan as ScanPlanCore
 from casescan_planner.core.scanner import paper_scanner
 from casescan_planner.core.cell import CellLayout, cell_or_default
@@ -52,15 +51,14 @@ from casescan_planner.errors import CellError, PlannerError
 from casescan_scanner_sim import conversions as cv
 from casescan_scanner_sim.core import executor as ex
 from casescan_scanner_sim.core import motion as mo
+from casescan_scanner_sim.core.intake import cell_note, plan_refusal
 from casescan_scanner_sim.core.robot_model import JOINT_NAMES, build_urdf
 from casescan_scanner_sim.core.scene import CellScene, SceneFrames
 from casescan_scanner_sim.core.tracker import TrackerModel
 from casescan_scanner_sim.errors import SceneError, SimError
 
 NODE_NAME = 'casescan_scanner_sim'
-#: Defaults of the casing.* parameters and the largest point_rate: the paper's casing and
-#: scanner (defined in the planner core).
-_PAPER_CASING = paper_casing(with_features=False)
+#: The largest point_rate: the paper's scanner (defined in the planner core).
 _PAPER_SCANNER = paper_scanner()
 TRIGGER_SOURCES = ('io', 'plan')
 
@@ -139,17 +137,8 @@ def _parameter_table() -> Tuple[ParamSpec, ...]:
     fl('transit_speed', mo.DEFAULT_TRANSIT_SPEED, 0.001, 2.0,
        'speed of rises, approaches and retreats, m/s')
     fl('accel', mo.DEFAULT_ACCEL, 0.01, 10.0, 'acceleration limit of linear moves, m/s^2')
-    fl('casing.bottom_radius', _PAPER_CASING.bottom_radius, 0.01, 20.0,
-       'outer radius at z = 0, m')
-    fl('casing.height', _PAPER_CASING.height, 0.01, 20.0, 'axial height, m')
-    fl('casing.cone_angle', _PAPER_CASING.cone_angle, 0.0, math.radians(80.0),
-       'cone half-angle, rad')
-    fl('casing.wall_thickness', _PAPER_CASING.wall_thickness, 0.0001, 1.0,
-       'nominal wall thickness, m')
-    other('casing.mesh_file', '', 'mesh of the real part (STL/OBJ/PLY, m or mm, any '
-          "placement: its axis is fitted); '' = parametric cone")
-    other('casing.with_features', True, 'parametric cone: add the milled features')
-    fl('casing.mesh_spacing', 0.01, 0.001, 0.1, 'grid spacing of the parametric mesh, m')
+    fl('casing.mesh_spacing', 0.01, 0.001, 0.1, "grid spacing of the simulated mesh of a "
+       "plan's parametric casing, m (the casing itself comes from the plan)")
     other('cell_file', '', "cell file (YAML, docs/cells.md): robot, positioner, tracker, "
           "scanner mount, obstacles; '' = the default cell (casescan_bringup/config/"
           'cell.yaml)')
@@ -253,13 +242,19 @@ class ScannerSimNode(Node):
                                            name='cell_clock')
         self._build_scene()
         self._hb_thread.start()
-        self._build_sim()
+        try:
+            cell = self._layout()
+            cell_text = f'cell {cell.identity}'
+        except CellError as exc:
+            self._sim_error = f'cannot build the simulated cell: {exc}'
+            cell_text = 'NO usable cell'
+            self.get_logger().error(self._sim_error)
         self._set_outputs(program_running=False, scan_active=False, protective_stop=False,
                           tracking=False, force=True)
         self.get_logger().info(
             f'ready: trigger_source={self._p("trigger_source")}, time_scale='
-            f'{self._p("time_scale")}, point_rate={self._p("point_rate")}'
-            + ('' if self._sim else f'; simulated cell NOT built: {self._sim_error}'))
+            f'{self._p("time_scale")}, point_rate={self._p("point_rate")}, {cell_text}; the '
+            'casing and scanner come with each plan')
 
     # ------------------------------------------------------------------ parameters
     def _p(self, name: str) -> Any:
@@ -288,10 +283,7 @@ class ScannerSimNode(Node):
                     cell_or_default(str(v))
                 except CellError as exc:
                     return SetParametersResult(successful=False, reason=str(exc))
-            if p.name == 'casing.mesh_file' and v and not os.path.isfile(str(v)):
-                return SetParametersResult(
-                    successful=False, reason=f'casing.mesh_file {v!r}: no such file (STL/OBJ/'
-                    "PLY mesh of the part in metres, or '' for the parametric cone)")
+                self._sim_error = ''
             if p.name == 'points_qos_depth' and self._busy:
                 return SetParametersResult(successful=False,
                                            reason='points_qos_depth applies at start only')
@@ -375,32 +367,44 @@ class ScannerSimNode(Node):
         trans, quats = scene.dynamic(self._state_q, self._state_yaw)
         self._publish(self._pub_tf, encoder.encode(stamp_s, trans, quats))
 
-    def _build_sim(self) -> bool:
-        """(Re)build the casing mesh, world, laser and tracker from the parameters.
+    def _build_sim(self, plan: ScanPlanCore) -> bool:
+        """Have the simulated cell ready for a plan: its casing, its scanner, this cell.
 
+        The world, laser and tracker are kept while the cell, the plan's casing and scanner
+        and the simulation parameters stay the same (a new casing costs its mesh, a
+        PyBullet world and a laser scene).
+
+        :param plan: an accepted plan (:func:`~.core.intake.plan_refusal` said '').
         :returns: whether the cell is usable; the reason is kept in ``_sim_error``.
         """
-        if not self._world_dirty and self._sim is not None:
-            return True
-        from casescan_planner.core.casing import casing_from_parameters
         from casescan_scanner_sim.core.kinematics import OPWKinematics
         from casescan_scanner_sim.core.laser import LaserScanner
         from casescan_scanner_sim.core.world import SimWorld
+        try:
+            layout = self._layout()
+        except CellError as exc:
+            self._sim_error = f'cannot build the simulated cell: {exc}'
+            return False
+        scanner = plan.scanner
+        key = (layout.identity.sha256, plan.casing.identity.sha256,
+               tuple(float(getattr(scanner, f)) for f in SCANNER_FIELDS),
+               float(self._p('casing.mesh_spacing')), float(self._p('frame_rate')),
+               float(self._p('tracker.sigma_position')),
+               float(self._p('tracker.sigma_orientation')))
+        if not self._world_dirty and self._sim is not None and self._sim['key'] == key:
+            return True
         old = self._sim
         self._sim = None
         if old is not None:
             old['world'].close()
         try:
-            casing = casing_from_parameters(
-                float(self._p('casing.bottom_radius')), float(self._p('casing.height')),
-                float(self._p('casing.cone_angle')), float(self._p('casing.wall_thickness')),
-                mesh_file=str(self._p('casing.mesh_file')),
-                with_features=bool(self._p('casing.with_features')),
-                frame_id=str(self._p('frame_id')))
-            mesh = casing.mesh(float(self._p('casing.mesh_spacing')))
-            layout = self._layout()
+            mesh = plan.casing.mesh(float(self._p('casing.mesh_spacing')))
             world = SimWorld(layout, mesh)
-            laser = LaserScanner(mesh, paper_scanner(), frame_rate=float(self._p('frame_rate')))
+            try:
+                laser = LaserScanner(mesh, scanner, frame_rate=float(self._p('frame_rate')))
+            except SimError as exc:
+                world.close()
+                raise SimError(f"the plan's scanner cannot be simulated: {exc}") from exc
             if laser.native_error:
                 self.get_logger().warning(
                     f'laser on the slower numpy/embreex path: {laser.native_error}')
@@ -408,14 +412,24 @@ class ScannerSimNode(Node):
                 layout, sigma_position=float(self._p('tracker.sigma_position')),
                 sigma_orientation=float(self._p('tracker.sigma_orientation')))
             self._sim = dict(layout=layout, world=world, laser=laser, tracker=tracker,
-                             kinematics=OPWKinematics(), mesh=mesh)
+                             kinematics=OPWKinematics(), mesh=mesh, key=key)
             self._world_dirty = False
             self._sim_error = ''
+            self.get_logger().info(f'simulated cell {layout.identity} built for casing '
+                                   f'{plan.casing.identity}')
             return True
         except (SimError, ValueError, OSError) as exc:
             self._sim_error = f'cannot build the simulated cell: {exc}'
             self.get_logger().error(self._sim_error)
             return False
+
+    def _refusal(self, plan: ScanPlanCore) -> str:
+        """Why this simulator does not run ``plan`` ('' = it does), see ``core/intake.py``."""
+        try:
+            layout = self._layout()
+        except CellError as exc:
+            return f'no usable cell: {exc}'
+        return plan_refusal(plan, layout, float(self._p('point_rate')))
 
     # ------------------------------------------------------------------ inputs
     def _on_plan(self, msg: ScanPlan) -> None:
@@ -425,10 +439,16 @@ class ScannerSimNode(Node):
             source = f'scan_plan ({len(msg.poses)} poses, {msg.method})'
         except PlannerError as exc:
             plan, source = None, f'scan_plan refused ({exc})'
+        if plan is not None and len(plan):
+            reason = self._refusal(plan)
+            if reason:
+                plan, source = None, f'scan_plan refused ({reason})'
         with self._lock:
             self._latest_plan, self._latest_plan_source = plan, source
         if plan is not None:  # rclpy: one severity per logging call site
             self.get_logger().info(f'received {source}')
+            if len(plan) and not self._busy:
+                self._build_sim(plan)           # ready before the goal comes
         else:
             self.get_logger().error(f'received {source}')
 
@@ -478,7 +498,8 @@ class ScannerSimNode(Node):
     def _on_snapshot(self, request: Trigger.Request, response: Trigger.Response
                      ) -> Trigger.Response:
         if self._sim is None:
-            response.success, response.message = False, self._sim_error or 'no simulated cell'
+            response.success, response.message = False, self._sim_error or (
+                'no simulated cell yet: it is built for the casing of the first plan')
             return response
         directory = str(self._p('snapshot_dir'))
         try:
@@ -686,7 +707,10 @@ class ScannerSimNode(Node):
         if not math.isfinite(scale) or scale > 1000.0:
             return self._abort(goal_handle, f'time_scale {goal.time_scale} invalid: allowed '
                                '< 0 (parameter), 0 (as fast as possible) or (0, 1000]')
-        if not self._build_sim():
+        reason = self._refusal(plan)
+        if reason:
+            return self._abort(goal_handle, f'plan refused ({source}): {reason}')
+        if not self._build_sim(plan):
             return self._abort(goal_handle, self._sim_error)
         sim = self._sim
         assert sim is not None
@@ -718,8 +742,13 @@ class ScannerSimNode(Node):
                 f'{len(runner.stats.skipped_scan_moves)} scan moves '
                 f'({runner.stats.skipped_scan_length:.2f} m)')
         self._executor_run = runner
-        self.get_logger().info(f'executing {source} from pose {k} (time_scale {scale})')
-        return self._loop(goal_handle, runner, n, scale, io_mode)
+        note = cell_note(plan, sim['layout'])
+        self.get_logger().info(f'executing {source} from pose {k} (time_scale {scale}); '
+                               f'{note}')
+        res = self._loop(goal_handle, runner, n, scale, io_mode)
+        res.cell_name, res.cell_sha256 = sim['layout'].name, sim['layout'].identity.sha256
+        res.message = f'{res.message}; {note}' if res.message else note
+        return res
 
     def _io_hold(self, io_mode: bool) -> tuple:
         """Whether the io module holds the robot: ``(hold, protective, reason)``."""

@@ -23,9 +23,15 @@ def _plan_msg():
     from casescan_msgs.msg import ScanPlan
     from geometry_msgs.msg import Pose
 
+    from casescan_planner.conversions import casing_to_msg, scanner_to_msg
+    from casescan_planner.core.casing import paper_casing
+    from casescan_planner.core.scanner import paper_scanner
+
     msg = ScanPlan()
     msg.header.frame_id = 'workpiece'
     msg.method = 'test'
+    msg.casing = casing_to_msg(paper_casing(with_features=False), 'workpiece')
+    msg.scanner = scanner_to_msg(paper_scanner())
     msg.speed = 0.04
     msg.adjust_time = 0.5
     for z, s in ((0.3, -0.06), (0.3, 0.06), (0.36, 0.06)):
@@ -56,7 +62,6 @@ def sim(launch_node):
     proc = launch_node('casescan_scanner_sim', 'scanner_sim_node',
                        params={'trigger_source': 'plan', 'time_scale': 0.0,
                                'point_rate': 12000.0, 'seed': 5,
-                               'casing.with_features': False,
                                # every frame of the run fits the queues: none may be lost
                                'points_qos_depth': 1000})
     proc.wait_for_node('/casescan_scanner_sim', 30.0)
@@ -104,6 +109,10 @@ def test_execute_plan_points_and_bad_goals(sim, ros_node):
     res = ros_node.wait_future(handle.get_result_async(), 60.0).result
     assert res.success, res.message
     assert res.points > 0 and res.frames > 0
+    from casescan_planner.core.cell import default_cell
+    assert (res.cell_name, res.cell_sha256) == ('default cell',
+                                                default_cell().identity.sha256)
+    assert "plan not made for a cell (method 'test')" in res.message, res.message
     assert res.last_completed_index == 2 and res.tracked_fraction == 1.0
     from casescan_scanner_sim.core.motion import trapezoid_duration
     expected = trapezoid_duration(0.12, 0.04, 0.5) + trapezoid_duration(0.06, 0.25, 0.5)
@@ -126,8 +135,7 @@ def test_sigterm_mid_goal_exits_cleanly(launch_node, ros_node):
     from rclpy.action import ActionClient
 
     proc = launch_node('casescan_scanner_sim', 'scanner_sim_node',
-                       params={'trigger_source': 'plan', 'time_scale': 1.0,
-                               'casing.with_features': False})
+                       params={'trigger_source': 'plan', 'time_scale': 1.0})
     proc.wait_for_node('/casescan_scanner_sim', 30.0)
     client = ActionClient(ros_node.node, ExecuteScan, 'execute_scan')
     assert ros_node.spin_until(client.server_is_ready, 15.0)
@@ -221,7 +229,7 @@ def test_scene_on_tf_matches_the_scanner_pose(launch_node, ros_node):
 
     sim = launch_node('casescan_scanner_sim', 'scanner_sim_node',
                       params={'trigger_source': 'plan', 'time_scale': 0.0, 'noise': False,
-                              'point_rate': 2000.0, 'casing.with_features': False,
+                              'point_rate': 2000.0,
                               'frames.world': 'cell', 'frames.robot_prefix': 'r1/'})
     sim.wait_for_node('/casescan_scanner_sim', 30.0)
     node = ros_node.node
@@ -283,3 +291,45 @@ def test_scene_on_tf_matches_the_scanner_pose(launch_node, ros_node):
                                            for t in static[-1].transforms), 10.0)
     assert sim.stop(signal.SIGTERM) == 0
     assert 'Traceback' not in sim.output()
+
+
+def test_plan_intake_refuses_what_it_cannot_run(launch_node, ros_node):
+    """No casing, no scanner, a scanner slower than point_rate, a plan for another cell."""
+    from casescan_msgs.action import ExecuteScan
+    from rclpy.action import ActionClient
+
+    from casescan_msgs.msg import CasingGeometry, ScannerModel
+    from casescan_planner.core.cell import default_cell
+
+    proc = launch_node('casescan_scanner_sim', 'scanner_sim_node',
+                       params={'trigger_source': 'plan', 'time_scale': 0.0,
+                               'point_rate': 12000.0})
+    proc.wait_for_node('/casescan_scanner_sim', 30.0)
+    client = ActionClient(ros_node.node, ExecuteScan, 'execute_scan')
+    assert ros_node.spin_until(client.server_is_ready, 15.0)
+
+    def run(msg):
+        handle, _ = _goal(ros_node, client, plan=msg)
+        return ros_node.wait_future(handle.get_result_async(), 60.0).result
+
+    no_casing = _plan_msg()
+    no_casing.casing = CasingGeometry()
+    no_scanner = _plan_msg()
+    no_scanner.scanner = ScannerModel()
+    slow = _plan_msg()
+    slow.scanner.point_rate = 6000.0
+    other_cell = _plan_msg()
+    other_cell.cell_name, other_cell.cell_sha256 = 'side cell', 'ab' * 32
+    for msg, words in ((no_casing, 'names no casing'), (no_scanner, 'names no scanner'),
+                       (slow, 'above the plan\'s scanner rate 6000'),
+                       (other_cell, "made and verified for cell 'side cell' (sha256:ababab")):
+        res = run(msg)
+        assert not res.success and words in res.message, res.message
+    res = run(other_cell)
+    assert default_cell().identity.short in res.message
+    same_cell = _plan_msg()
+    same_cell.cell_name = 'renamed default'
+    same_cell.cell_sha256 = default_cell().identity.sha256
+    res = run(same_cell)
+    assert res.success and 'the cell the plan was verified for' in res.message, res.message
+    assert proc.running() and proc.stop(signal.SIGTERM) == 0

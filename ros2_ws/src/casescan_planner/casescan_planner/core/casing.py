@@ -14,9 +14,11 @@ radius ``inner_radius(z) + design_thickness(theta, z) / cos(cone_angle)``.
 """
 from __future__ import annotations
 
+import collections
 import functools
 import math
 import os
+import threading
 from dataclasses import dataclass, field
 from typing import List, Optional, Tuple
 
@@ -785,6 +787,42 @@ class MeshCasing:
                              identity=ident, options=options)
 
 
+#: Mesh casings kept by :func:`load_mesh_casing` (most recently used last).
+MESH_CACHE_SIZE = 4
+_mesh_cache: 'collections.OrderedDict[tuple, MeshCasing]' = collections.OrderedDict()
+_mesh_cache_lock = threading.Lock()
+
+
+def load_mesh_casing(path: str, frame_id: str = 'workpiece') -> 'MeshCasing':
+    """:meth:`MeshCasing.from_file`, kept for the same file content (path and SHA-256).
+
+    Loading and fitting a large mesh takes seconds (3 s for 209k faces); a simulator or a
+    report decodes the same plan's casing many times, hashing the file costs milliseconds.
+    The :data:`MESH_CACHE_SIZE` most recently used casings are kept; a file changed on disk
+    is loaded again.
+
+    :param path: mesh file.
+    :param frame_id: frame id of the casing.
+    :returns: the casing (shared: do not change it).
+    :raises MeshError: see :meth:`MeshCasing.from_file`.
+    """
+    try:
+        key = (os.path.realpath(path), hash_file(path), frame_id)
+    except (OSError, TypeError):
+        return MeshCasing.from_file(path, frame_id=frame_id)     # raises the clear error
+    with _mesh_cache_lock:
+        hit = _mesh_cache.get(key)
+        if hit is not None:
+            _mesh_cache.move_to_end(key)
+            return hit
+    casing = MeshCasing.from_file(path, frame_id=frame_id)
+    with _mesh_cache_lock:
+        _mesh_cache[key] = casing
+        while len(_mesh_cache) > MESH_CACHE_SIZE:
+            _mesh_cache.popitem(last=False)
+    return casing
+
+
 def casing_from_parameters(bottom_radius: float, height: float, cone_angle: float,
                            wall_thickness: float, *, mesh_file: str = '',
                            with_features: bool = False,
@@ -795,7 +833,8 @@ def casing_from_parameters(bottom_radius: float, height: float, cone_angle: floa
     :param height: H, m (ignored with a mesh).
     :param cone_angle: beta, rad (ignored with a mesh).
     :param wall_thickness: nominal wall, m (ignored with a mesh).
-    :param mesh_file: mesh of the real part, '' = parametric cone.
+    :param mesh_file: mesh of the real part, '' = parametric cone (loaded through
+        :func:`load_mesh_casing`).
     :param with_features: parametric cone: add the paper's milled features scaled to it
         (see :func:`paper_features`).
     :param frame_id: frame id.
@@ -803,7 +842,7 @@ def casing_from_parameters(bottom_radius: float, height: float, cone_angle: floa
     :raises CasingError: on invalid parameters or a bad mesh.
     """
     if mesh_file:
-        return MeshCasing.from_file(mesh_file, frame_id=frame_id)
+        return load_mesh_casing(mesh_file, frame_id=frame_id)
     plain = ConeCasing(bottom_radius=bottom_radius, height=height, cone_angle=cone_angle,
                        wall_thickness=wall_thickness, frame_id=frame_id)
     if not with_features:

@@ -41,6 +41,7 @@ import numpy as np
 
 from casescan_planner.core import transforms as tf
 from casescan_planner.core.casing import ConeCasing, MeshCasing
+from casescan_planner.core.cell import CellIdentity
 from casescan_planner.core.kinds import (ADJUST, APPROACH, RETREAT, RISE, SCAN, SURFACE_CHOICES,
                                          SURFACES)
 from casescan_planner.core.methods import get_method, make_cell_check, method_names
@@ -212,6 +213,9 @@ class ScanPlan:
     :param options: the options used.
     :param notes: remarks (e.g. units converted when loading a mesh).
     :param frame_id: frame of the poses ('' = the casing's frame, normally ``workpiece``).
+    :param cell: identity of the cell the plan was made and verified for
+        (:class:`~casescan_planner.core.cell.CellIdentity`); None for a plan not made for a
+        cell (methods ``paper``, ``model``), which runs in any cell.
     """
 
     positions: np.ndarray
@@ -236,6 +240,7 @@ class ScanPlan:
     options: Optional[PlanOptions] = None
     notes: Tuple[str, ...] = field(default_factory=tuple)
     frame_id: str = ''
+    cell: Optional[CellIdentity] = None
 
     def __len__(self) -> int:
         """Return the number of poses."""
