@@ -12,10 +12,11 @@ The RAPID module is the paper's offline-programmed path (section 4.2) for the wh
   lifts it by the fixture height to the casing's bottom centre, z along the casing axis:
   the workpiece frame of the plan;
 * one ``robtarget`` per plan pose: the TCP in the workpiece frame in mm, quaternion
-  ``[q1, q2, q3, q4] = (w, x, y, z)``, configuration ``[0, 0, 0, 0]`` (configuration monitoring off),
-  and the turntable angle in degrees in the external axis ``controller.positioner_axis``
-  (the others ``9E+09``: not connected). In a coordinated work object the robot's pose is
-  in the moving frame, so the angle goes into ``extax``, not into the pose;
+  ``[q1, q2, q3, q4] = (w, x, y, z)``, configuration ``[0, 0, 0, 0]`` (configuration
+  monitoring off), and the turntable angle in degrees in the external axis
+  ``controller.positioner_axis`` (the others ``9E+09``: not connected). In a coordinated
+  work object the robot's pose is in the moving frame, so the angle goes into ``extax``,
+  not into the pose;
 * ``speeddata`` from the plan (scan moves at ``speed``, posture adjustments at
   ``adjust_angle / adjust_time``, turntable at the cell's yaw speed), ``MoveJ`` to the first
   pose, ``MoveL`` for every other one, ``SetDO`` of ``controller.scan_signal`` high before
