@@ -15,14 +15,14 @@ import pytest
 
 from casescan_common.testing.rapid import RapidSyntaxError, parse_aggregate, parse_rapid
 from casescan_planner.core.casing import paper_casing
-from casescan_planner.core.export import RapidOptions, poses_csv, poses_json, rapid_module, \
-    write_plan
+from casescan_planner.core.cell import ControllerNames, default_cell
+from casescan_planner.core.export import poses_csv, poses_json, rapid_module, write_plan
 from casescan_planner.core.kinds import ADJUST, KIND_NAMES, RISE, SCAN
 from casescan_planner.core.plan import PlanOptions, paper_options, plan_scan
 from casescan_planner.core.scanner import paper_scanner
 
 CSV_COLUMNS = ['index', 'kind', 'kind_name', 'trigger', 'ring', 'x', 'y', 'z', 'qx', 'qy',
-               'qz', 'qw']
+               'qz', 'qw', 'positioner_yaw']
 
 
 @pytest.fixture(scope='module', params=['paper4', 'model_both'])
@@ -37,6 +37,13 @@ def plan(request):
 def _wxyz(q_xyzw):
     q = np.asarray(q_xyzw, dtype=float)
     return q[..., [3, 0, 1, 2]]
+
+
+def _yaw_deg(plan, cell):
+    """Turntable angle per pose the program must hold: the plan's, else the cell's home."""
+    if plan.positioner_yaw is None:
+        return np.full(len(plan), math.degrees(cell.yaw))
+    return np.degrees(plan.positioner_yaw)
 
 
 def _angle(q1, q2):
@@ -54,9 +61,14 @@ def test_rapid_robtargets_are_the_plan_poses(plan):
     # 3 decimals of mm, 7 decimals of the quaternion
     np.testing.assert_allclose(pos, plan.positions, rtol=0, atol=0.51e-6)
     np.testing.assert_allclose(quat, _wxyz(plan.quaternions), rtol=0, atol=0.51e-7)
+    # the turntable angle (deg) in the positioner's external axis (eax_a), the others unused
+    cell = default_cell()
+    assert cell.controller.positioner_axis == 'a'
+    np.testing.assert_allclose([t.extax[0] for t in targets.values()], _yaw_deg(plan, cell),
+                               rtol=0, atol=0.51e-6)
     for t in targets.values():
         assert t.robconf == (0.0, 0.0, 0.0, 0.0)
-        assert t.extax == (9e9,) * 6
+        assert t.extax[1:] == (9e9,) * 5
 
 
 def test_rapid_program_runs_the_plan_in_order_with_the_trigger(plan):
@@ -75,6 +87,8 @@ def test_rapid_program_runs_the_plan_in_order_with_the_trigger(plan):
             assert ins.args[2] == 'fine' and ins.args[3] == 'tScanner'
             assert ins.switches == {'WObj': 'wCasing'}
             moves.append((ins.name, ins.args[0], ins.args[1], do))
+        elif ins.name == 'ActUnit':
+            assert ins.args == ('STN1',) and not moves, 'the positioner unit is activated first'
         else:
             assert ins.name in ('ConfL', 'ConfJ'), ins
     assert do == 0, 'the trigger is low when the program ends'
@@ -102,21 +116,60 @@ def test_rapid_program_runs_the_plan_in_order_with_the_trigger(plan):
 
 
 def test_rapid_tool_and_work_object(plan):
-    opts = RapidOptions(tool_position=(0.01, -0.02, 0.3), tool_quat=(0.0, 0.0, 0.6, 0.8),
-                        tool_mass=2.25, tool_cog=(0.0, 0.005, 0.1),
-                        wobj_position=(1.5, 0.25, -0.1), wobj_quat=(0.0, 0.6, 0.0, 0.8))
-    mod = parse_rapid(rapid_module(plan, opts))
-    assert mod.name == opts.module_name
-    storage, _, tool = mod.data['tScanner']
+    """Tool data from the cell's mount, TCP, mass and CoG; the work object coordinated with the
+    positioner unit and lifted by the fixture height; robtargets are the TCP poses."""
+    base = default_cell()
+    tcp = np.eye(4)
+    tcp[:3, :3] = [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]   # 90 deg about z
+    tcp[:3, 3] = (0.01, -0.02, 0.3)
+    lift = np.eye(4)
+    lift[2, 3] = 0.125
+    cell = base.with_changes(scanner_tcp=tcp, scanner_mass=2.25, scanner_cog=(0.0, 0.005, 0.1),
+                             workpiece_on_positioner=lift,
+                             controller=ControllerNames(module='M2', tool='tLaser',
+                                                        work_object='wPart',
+                                                        scan_signal='doLaser',
+                                                        positioner_unit='TT1',
+                                                        positioner_axis='c'))
+    mod = parse_rapid(rapid_module(plan, cell))
+    assert mod.name == 'M2'
+    storage, _, tool = mod.data['tLaser']
     assert storage == 'PERS' and tool[0] is True
-    np.testing.assert_allclose(np.array(tool[1][0]) / 1000, opts.tool_position, atol=1e-9)
-    np.testing.assert_allclose(tool[1][1], [0.8, 0.0, 0.0, 0.6], atol=1e-9)
+    # tool0 <- TCP = mount @ tcp, composed here from the cell's two transforms
+    mount = base.scanner_mount
+    expect = mount @ tcp
+    np.testing.assert_allclose(np.array(tool[1][0]) / 1000, expect[:3, 3], atol=0.51e-6)
+    got_r = _matrix_wxyz(tool[1][1])
+    np.testing.assert_allclose(got_r, expect[:3, :3], atol=1e-6)
     assert tool[2][0] == pytest.approx(2.25)
-    np.testing.assert_allclose(np.array(tool[2][1]) / 1000, opts.tool_cog, atol=1e-4)
-    _, _, wobj = mod.data['wCasing']
-    assert wobj[:3] == [False, True, '']
-    np.testing.assert_allclose(np.array(wobj[3][0]) / 1000, opts.wobj_position, atol=1e-9)
-    np.testing.assert_allclose(wobj[3][1], [0.8, 0.0, 0.6, 0.0], atol=1e-9)
+    np.testing.assert_allclose(np.array(tool[2][1]) / 1000, (0.0, 0.005, 0.1), atol=1e-4)
+    _, _, wobj = mod.data['wPart']
+    assert wobj[:3] == [False, False, 'TT1']          # not robot-held, moved by unit TT1
+    assert wobj[3] == [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]]
+    assert wobj[4] == [[0.0, 0.0, 125.0], [1.0, 0.0, 0.0, 0.0]]
+    targets = mod.robtargets()
+    # the robtarget is the TCP in the workpiece frame: plan pose @ tcp
+    i = len(plan) // 2
+    P = np.eye(4)
+    P[:3, :3] = _matrix_wxyz(_wxyz(plan.quaternions[i]))
+    P[:3, 3] = plan.positions[i]
+    t = targets[f'p{i:04d}']
+    np.testing.assert_allclose(np.array(t.position_mm) / 1000, (P @ tcp)[:3, 3], atol=0.51e-6)
+    np.testing.assert_allclose(_matrix_wxyz(t.quat_wxyz), (P @ tcp)[:3, :3], atol=1e-6)
+    assert t.extax[2] == pytest.approx(_yaw_deg(plan, cell)[i], abs=0.51e-6)
+    assert t.extax[:2] + t.extax[3:] == (9e9,) * 5
+    main = mod.procs['main']
+    assert [ins.args for ins in main if ins.name == 'ActUnit'] == [('TT1',)]
+    assert {ins.args[0] for ins in main if ins.name == 'SetDO'} == {'doLaser'}
+    assert {ins.switches.get('WObj') for ins in main if ins.name.startswith('Move')} == {'wPart'}
+
+
+def _matrix_wxyz(q):
+    """Rotation matrix of a unit quaternion (w, x, y, z), written out (not transforms.py)."""
+    w, x, y, z = (float(v) for v in q)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
 
 
 def test_csv_rows_are_the_plan_poses(plan):
@@ -134,6 +187,8 @@ def test_csv_rows_are_the_plan_poses(plan):
     quat = np.array([[float(r[k]) for k in ('qx', 'qy', 'qz', 'qw')] for r in rows])
     np.testing.assert_allclose(xyz, plan.positions, rtol=0, atol=0.51e-9)
     np.testing.assert_allclose(quat, plan.quaternions, rtol=0, atol=0.51e-9)
+    np.testing.assert_allclose([float(r['positioner_yaw']) for r in rows],
+                               np.radians(_yaw_deg(plan, default_cell())), rtol=0, atol=1e-12)
 
 
 def test_json_is_the_plan(plan):
@@ -156,6 +211,10 @@ def test_json_is_the_plan(plan):
     assert [p['kind'] for p in d['poses']] == [KIND_NAMES[int(k)] for k in plan.kinds]
     np.testing.assert_array_equal([p['trigger'] for p in d['poses']], plan.trigger)
     np.testing.assert_array_equal([p['ring'] for p in d['poses']], plan.ring_index)
+    np.testing.assert_allclose([p['positioner_yaw'] for p in d['poses']],
+                               np.radians(_yaw_deg(plan, default_cell())), rtol=0, atol=1e-12)
+    assert d['cell'] is None                      # paper / model plans are for any cell
+    assert d['exported_for_cell']['sha256'] == default_cell().identity.sha256
     # the rings' pose ranges partition the poses of the ring indices they name
     for ring in plan.rings:
         ids = {p['ring'] for p in d['poses'][ring.first_pose:ring.first_pose + ring.pose_count]}
