@@ -190,8 +190,12 @@ def test_sim_rejects_a_missing_cell_file(graph: dict, ros: rh.RosTestNode) -> No
 
 
 # ----------------------------------------------------------------------------- PlanScan
-def _geometry_cases() -> list[tuple[str, Callable[[Any], None], str]]:
-    """PlanScan requests with impossible geometry: (label, mutate request, expected words)."""
+def _geometry_cases() -> list[tuple[str, Callable[[Any], None], tuple[str, ...]]]:
+    """PlanScan requests with impossible geometry: (label, mutate request, expected words).
+
+    The refusal must name the offending field and its value (every word, lower case, must be
+    in the message): what is wrong, so the caller knows what to fix.
+    """
     def casing(**kw: float) -> Callable[[Any], None]:
         def apply(req: Any) -> None:
             req.casing.bottom_radius, req.casing.height = 0.425, 0.6
@@ -218,31 +222,36 @@ def _geometry_cases() -> list[tuple[str, Callable[[Any], None], str]]:
         return apply
 
     return [
-        ('cone angle 90 deg', casing(cone_angle=math.pi / 2), ''),
-        ('cone angle 100 deg', casing(cone_angle=math.radians(100)), ''),
-        ('cone angle NaN', casing(cone_angle=math.nan), ''),
-        ('negative radius', casing(bottom_radius=-0.425), ''),
-        ('NaN radius', casing(bottom_radius=math.nan), ''),
-        ('inf height', casing(height=math.inf), ''),
-        ('negative height', casing(height=-0.6), ''),
-        ('zero wall', casing(wall_thickness=0.0), ''),
-        ('wall thicker than the radius', casing(wall_thickness=1.0), ''),
-        ('standoff above its band', scanner(standoff=0.5), 'standoff'),
-        ('standoff below its band', scanner(standoff=0.1), 'standoff'),
-        ('standoff band inverted', scanner(standoff_min=0.45), 'standoff'),
-        ('NaN standoff', scanner(standoff=math.nan), ''),
-        ('negative field width', scanner(field_width=-0.25), ''),
-        ('fan angle 180 deg', scanner(fan_angle=math.pi), 'fan_angle'),
-        ('negative speed', field(speed=-0.04), ''),
-        ('NaN speed', field(speed=math.nan), ''),
-        ('inf speed', field(speed=math.inf), ''),
-        ('negative adjust time', field(speed=0.04, adjust_time=-1.0), ''),
-        ('unknown method', field(method='warp_drive'), 'method'),
-        ('unknown surfaces', field(surfaces='sideways'), 'surface'),
-        ('NaN deflection angle', field(method='paper', deflection_angles=[math.nan] * 3), ''),
-        ('negative deflection angle', field(method='paper', deflection_angles=[-0.1] * 3), ''),
-        ('zero deflection angle', field(method='paper', deflection_angles=[0.0] * 3), ''),
-        ('NaN deflection margin', field(method='model', deflection_margin=math.nan), ''),
+        ('cone angle 90 deg', casing(cone_angle=math.pi / 2), ('cone_angle', '1.5707')),
+        ('cone angle 100 deg', casing(cone_angle=math.radians(100)), ('cone_angle', '1.745')),
+        ('cone angle NaN', casing(cone_angle=math.nan), ('cone_angle', 'nan')),
+        ('negative radius', casing(bottom_radius=-0.425), ('bottom_radius', '-0.425')),
+        ('NaN radius', casing(bottom_radius=math.nan), ('bottom_radius', 'nan')),
+        ('inf height', casing(height=math.inf), ('height', 'inf')),
+        ('negative height', casing(height=-0.6), ('height', '-0.6')),
+        ('zero wall', casing(wall_thickness=0.0), ('wall_thickness', '0.0')),
+        ('wall thicker than the radius', casing(wall_thickness=1.0),
+         ('wall_thickness', '1.0', 'bottom radius')),
+        ('standoff above its band', scanner(standoff=0.5), ('standoff', '0.5')),
+        ('standoff below its band', scanner(standoff=0.1), ('standoff', '0.1')),
+        ('standoff band inverted', scanner(standoff_min=0.45), ('standoff_min', '0.45')),
+        ('NaN standoff', scanner(standoff=math.nan), ('standoff', 'nan')),
+        ('negative field width', scanner(field_width=-0.25), ('field_width', '-0.25')),
+        ('fan angle 180 deg', scanner(fan_angle=math.pi), ('fan_angle', '3.14')),
+        ('negative speed', field(speed=-0.04), ('speed', '-0.04')),
+        ('NaN speed', field(speed=math.nan), ('speed', 'nan')),
+        ('inf speed', field(speed=math.inf), ('speed', 'inf')),
+        ('negative adjust time', field(speed=0.04, adjust_time=-1.0), ('adjust_time', '-1')),
+        ('unknown method', field(method='warp_drive'), ('method', 'warp_drive')),
+        ('unknown surfaces', field(surfaces='sideways'), ('surfaces', 'sideways')),
+        ('NaN deflection angle', field(method='paper', deflection_angles=[math.nan] * 3),
+         ('deflection_angles', 'nan')),
+        ('negative deflection angle', field(method='paper', deflection_angles=[-0.1] * 3),
+         ('deflection_angles', '-0.1')),
+        ('zero deflection angle', field(method='paper', deflection_angles=[0.0] * 3),
+         ('deflection_angles', '0.0')),
+        ('NaN deflection margin', field(method='model', deflection_margin=math.nan),
+         ('deflection_margin', 'nan')),
     ]
 
 
@@ -265,7 +274,7 @@ def _good_plan(ros: rh.RosTestNode, client: Any) -> str:
                          ids=[c[0] for c in _geometry_cases()])
 def test_plan_scan_refuses_impossible_geometry(graph: dict, ros: rh.RosTestNode, label: str,
                                                mutate: Callable[[Any], None],
-                                               words: str) -> None:
+                                               words: tuple[str, ...]) -> None:
     """Each impossible request: success=false with a message; the node plans afterwards."""
     from casescan_msgs.srv import PlanScan
 
@@ -274,11 +283,13 @@ def test_plan_scan_refuses_impossible_geometry(graph: dict, ros: rh.RosTestNode,
     mutate(req)
     req.publish = True
     res = ros.call(client, req, 60.0)
-    ok = not res.success and bool(res.message.strip()) and words in res.message.lower()
+    named = all(w in res.message.lower() for w in words)
+    ok = not res.success and named
     TABLE.add(f'PlanScan: {label}', ('refused: ' + res.message[:70]) if ok else
               f'NOT REFUSED: success={res.success} {res.message[:60]!r}')
     assert not res.success, f'{label}: accepted: {res.message}'
-    assert res.message.strip() and words in res.message.lower(), res.message
+    assert named, f'{label}: the refusal does not name {words}: {res.message!r}'
+    assert words and all(w.strip() for w in words)
     assert len(res.plan.poses) == 0
     assert graph['nodes'].procs['planner'].running()
 
@@ -323,10 +334,10 @@ def _mesh_files(directory: Path) -> list[tuple[str, Path, str]]:
     trimesh.creation.icosphere(subdivisions=3, radius=0.4).export(sphere)
     return [('missing file', directory / 'nope.stl', 'not found'),
             ('empty file', empty, 'empty'),
-            ('text, not a mesh', garbage, ''),
-            ('random bytes .ply', random_bytes, ''),
+            ('text, not a mesh', garbage, '0 faces'),
+            ('random bytes .ply', random_bytes, 'cannot read mesh file'),
             ('non-manifold (half the faces)', non_manifold, 'watertight'),
-            ('closed but not a casing (sphere)', sphere, '')]
+            ('closed but not a casing (sphere)', sphere, 'no axis')]
 
 
 def _mesh_request(path: Path) -> Any:
@@ -345,8 +356,9 @@ def test_bad_mesh_files_are_refused(graph: dict, ros: rh.RosTestNode, tmp_path: 
     client = _plan_client(ros)
     failures = []
     for label, path, words in _mesh_files(tmp_path):
+        assert words, f'{label}: no expected words: any message would pass'
         res = ros.call(client, _mesh_request(path), 60.0)
-        ok = not res.success and bool(res.message.strip()) and words in res.message.lower()
+        ok = not res.success and words in res.message.lower() and path.name in res.message
         TABLE.add(f'mesh: {label}', ('refused: ' + res.message[:70]) if ok else
                   f'NOT REFUSED: {res.success} {res.message[:60]!r}')
         if not ok:
@@ -370,14 +382,17 @@ def test_mesh_in_millimetres_is_detected_and_reported(graph: dict, ros: rh.RosTe
     assert res.plan.casing.bottom_radius == pytest.approx(0.425, abs=0.005)
 
 
+#: Longest wait for the answer to the huge mesh: a hang detector, not a speed figure (planning
+#: time on large meshes is measured in bench/bench_planner.py).
 HUGE_BOUND_S = 120.0
 
 
 def test_huge_mesh_answers_within_a_bound(graph: dict, ros: rh.RosTestNode,
                                           tmp_path: Path) -> None:
-    """A huge STL: an answer (plan or refusal with a message) within the bound.
+    """A huge STL of a valid casing: planned (not refused, not hung) within the bound.
 
-    ~1.2M triangles always (about 8 s to load); ~2M triangles with ``CASESCAN_SOAK=1``.
+    ~1.2M triangles always (about 8 s to load); ~2M triangles with ``CASESCAN_SOAK=1``. The
+    mesh is the paper's cone, only finely meshed: the plan must come, for that cone.
     """
     soak = os.environ.get('CASESCAN_SOAK') == '1'
     mesh = _cone_mesh(0.0014 if soak else 0.0018)
@@ -386,11 +401,18 @@ def test_huge_mesh_answers_within_a_bound(graph: dict, ros: rh.RosTestNode,
     mesh.export(path)
     client = _plan_client(ros)
     start = time.monotonic()
-    res = ros.call(client, _mesh_request(path), HUGE_BOUND_S)
+    try:
+        res = ros.call(client, _mesh_request(path), HUGE_BOUND_S)
+    except TimeoutError:
+        pytest.fail(f'no answer within {HUGE_BOUND_S} s to a {len(mesh.faces)}-triangle '
+                    'mesh: the planner hangs')
     took = time.monotonic() - start
     TABLE.add(f'mesh: huge ({len(mesh.faces)} triangles, {path.stat().st_size >> 20} MiB)',
               f"{'planned' if res.success else 'refused'} in {took:.1f} s: {res.message[:60]}")
-    assert res.success or res.message.strip()
+    assert took < HUGE_BOUND_S
+    assert res.success, res.message
+    assert res.plan.casing.bottom_radius == pytest.approx(0.425, abs=0.005)
+    assert len(res.plan.poses) > 0
     # the node is not stuck: it answers the next request
     _good_plan(ros, client)
 
@@ -433,14 +455,16 @@ def test_execute_scan_bad_goals_then_a_good_one(ros: rh.RosTestNode) -> None:
              'out of range'),
             ('start index 2^32-1', ExecuteScan.Goal(plan=good, start_index=2**32 - 1),
              'out of range'),
-            ('segment kinds shorter than poses', ExecuteScan.Goal(plan=bad_kinds), ''),
-            ('NaN pose', ExecuteScan.Goal(plan=nan_pose), ''),
-            ('zero quaternion', ExecuteScan.Goal(plan=bad_quat), ''),
+            ('segment kinds shorter than poses', ExecuteScan.Goal(plan=bad_kinds),
+             'segment_kinds has 2 entries for 3 poses'),
+            ('NaN pose', ExecuteScan.Goal(plan=nan_pose), 'NaN'),
+            ('zero quaternion', ExecuteScan.Goal(plan=bad_quat), 'zero quaternion'),
             ('time_scale inf', ExecuteScan.Goal(plan=good, time_scale=math.inf), 'time_scale'),
         ]
         failures = []
 
         def run_case(label: str, goal: Any, words: str) -> None:
+            assert words, f'{label}: no expected words: any message would pass'
             res = _send(ros, client, goal)
             ok = res is not None and not res.success and bool(res.message) and \
                 words in res.message
@@ -459,7 +483,9 @@ def test_execute_scan_bad_goals_then_a_good_one(ros: rh.RosTestNode) -> None:
         rh.wait_for(ros, lambda: pub.get_subscription_count() > 0, 10.0, 'sim subscribes')
         pub.publish(ScanPlan())
         ros.spin_for(0.5)
-        run_case('empty plan on scan_plan, empty goal', ExecuteScan.Goal(), 'plan')
+        # the refusal must be about the received empty plan, not "no plan was received"
+        run_case('empty plan on scan_plan, empty goal', ExecuteScan.Goal(),
+                 'empty plan (scan_plan (0 poses')
         # and now a good goal runs to the end
         res = _send(ros, client, ExecuteScan.Goal(plan=good), 90.0)
         TABLE.add('ExecuteScan: good goal after the bad ones',

@@ -21,9 +21,9 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-import yaml
 
 import support.reliability as rh
+import support.sessions as ss
 from support.reliability import no_stray_processes  # noqa: F401
 
 TABLE = rh.CaseTable('kill and resume')
@@ -33,23 +33,9 @@ NS = '/casescan'
 KILL_AT_POSE = 30
 
 
-def _config(tmp: Path) -> Path:
-    """Runner config with a one-ring casing (0.27 m high), from the installed session.yaml."""
-    from casescan_bringup.session import share_dir
-
-    config = yaml.safe_load((share_dir() / 'session.yaml').read_text())
-    config['casings']['one_ring'] = dict(bottom_radius=0.425, height=0.27,
-                                         cone_angle=0.12435499454676144,
-                                         wall_thickness=0.004, with_features=False)
-    config['session']['casing'] = 'one_ring'
-    path = tmp / 'session.yaml'
-    path.write_text(yaml.safe_dump(config))
-    return path
-
-
 def _start(tmp: Path, *extra: str) -> subprocess.Popen:
     argv = [str(rh.executable_path('casescan_bringup', 'session')), '--config',
-            str(_config(tmp)), '--out', str(tmp / 'session'), '--surfaces', 'outer',
+            str(ss.session_config(tmp)), '--out', str(tmp / 'session'), '--surfaces', 'outer',
             '--point-rate', '20000', '--time-scale', '0', *extra]
     return subprocess.Popen(argv, env=rh.ros_environment(), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
@@ -111,13 +97,11 @@ def _finish(ros: rh.RosTestNode, proc: subprocess.Popen,
 
 
 def _bag_cloud_stamps(bag: Path) -> list[tuple[int, int]]:
-    """Header stamps of the bag's clouds (the header only is decoded, from the CDR)."""
-    import struct
-
+    """Header stamps of the bag's clouds; every message of the bag decodes (clouds too)."""
     stamps = []
-    for _, raw in rh.read_bag(bag, skip_types=['sensor_msgs/msg/PointCloud2']).of('points'):
-        sec, nsec = struct.unpack_from('<iI', bytes(raw[4:12]))
-        stamps.append((sec, nsec))
+    for _, msg in rh.read_bag(bag).of('points'):
+        assert len(msg.data) == msg.width * msg.height * msg.point_step, msg.header
+        stamps.append((msg.header.stamp.sec, msg.header.stamp.nanosec))
     return stamps
 
 

@@ -1,13 +1,18 @@
 """Shutdown: SIGINT and SIGTERM to every node, idle and busy, end it cleanly.
 
 Clean means exit code 0 and no ``Traceback`` in the output; the recorder's bag is closed
-(``metadata.yaml`` written) and reads back with every message it wrote. The autouse fixture
-of :mod:`support.reliability` fails any test that leaves a node process of this run behind.
+(``metadata.yaml`` written) and holds every message published to it before the signal (it
+drains what is in flight first). "Busy" is confirmed, not assumed: the recorder has written
+clouds and a burst is still being delivered; the planner has spent CPU time on the request
+and not answered yet. The autouse fixture of :mod:`support.reliability` fails any test that
+leaves a node process of this run behind.
 """
 from __future__ import annotations
 
 import json
+import os
 import signal
+import time
 from pathlib import Path
 
 import numpy as np
@@ -110,18 +115,23 @@ def test_recorder_mid_write_stops_cleanly(ros_node: rh.RosTestNode, tmp_path: Pa
         status: list = []
         ros_node.node.create_subscription(String, f'{ns}/recorder/status',
                                           lambda m: status.append(json.loads(m.data)), 10)
-        pub = ros_node.node.create_publisher(PointCloud2, f'{ns}/points', 100)
+        # a history deep enough that the publisher never overwrites a cloud the recorder has
+        # not acknowledged (at most 40 + 30 in flight, see below)
+        pub = ros_node.node.create_publisher(PointCloud2, f'{ns}/points', 200)
         rh.wait_for(ros_node, lambda: pub.get_subscription_count() > 0, 15.0,
                     'recorder subscribes')
         cloud = _cloud(20000)
         topic = f'{ns}/points'
         sent = 0
+        end = time.monotonic() + 60.0
         while not (status and status[-1]['written'].get(topic, 0) >= 20):
-            assert sent < 5000, 'the recorder does not write'
-            pub.publish(cloud)
-            sent += 1
+            assert time.monotonic() < end, 'the recorder does not write'
+            received = status[-1]['received'].get(topic, 0) if status else 0
+            if sent - received < 40:
+                pub.publish(cloud)
+                sent += 1
             ros_node.spin_once(0.005)
-        for _ in range(10):  # still publishing when the signal arrives
+        for _ in range(30):  # a burst still in flight when the signal arrives
             pub.publish(cloud)
             sent += 1
         code = rec.stop(sig, 30.0)
@@ -131,19 +141,36 @@ def test_recorder_mid_write_stops_cleanly(ros_node: rh.RosTestNode, tmp_path: Pa
     in_bag = len(contents.of('points')) if contents else 0
     summary = json.loads((bag / 'recorder_summary.json').read_text()) if closed else {}
     written = summary.get('written', {}).get(topic, -1)
-    TABLE.add(f'{sig.name} to recorder mid-write',
+    TABLE.add(f'{sig.name} to recorder mid-write (a burst of 30 clouds in flight)',
               (problem or 'exit 0, no traceback') + f'; bag closed={closed}, '
               f'{in_bag} clouds in the bag = {written} written',
-              f'{sent - in_bag} of {sent} sent (in flight at the signal)')
+              f'{sent - in_bag} of {sent} published')
     assert not problem, rec.output()[-3000:]
     assert closed and not contents.recovered
     assert in_bag == written > 0
+    assert in_bag == sent, f'{sent - in_bag} of {sent} clouds published before the signal lost' + rec.output()[-2000:]
 
 
-def test_planner_mid_request_stops_cleanly(ros_node: rh.RosTestNode) -> None:
-    """The planner, answering a plan_scan request, stops cleanly on SIGTERM and SIGINT."""
+def _cpu_s(pid: int) -> float:
+    """CPU time (user + system) of a process so far, s."""
+    fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def test_planner_mid_request_stops_cleanly(ros_node: rh.RosTestNode, tmp_path: Path) -> None:
+    """The planner, computing a plan_scan answer, stops cleanly on SIGTERM and SIGINT.
+
+    The request plans for a finely meshed casing (~240,000 triangles: seconds of work). The
+    signal is sent once the planner has spent 0.5 s of CPU time since the request and has not
+    answered yet, so the request is being computed when the signal arrives.
+    """
     from casescan_msgs.srv import PlanScan
+    from casescan_planner.core.casing import casing_from_parameters
 
+    mesh = casing_from_parameters(0.425, 0.6, 0.12435499454676144, 0.004,
+                                  with_features=False).mesh(0.004)
+    path = tmp_path / 'casing.stl'
+    mesh.export(path)
     for sig in SIGNALS:
         ns = f'/rel_down_plan_{sig.name.lower()}'
         nodes = rh.NodeSet()
@@ -152,9 +179,18 @@ def test_planner_mid_request_stops_cleanly(ros_node: rh.RosTestNode) -> None:
             rh.wait_nodes(ros_node, [rh.node_fqn('planner', ns)], [planner], 30.0)
             client = ros_node.node.create_client(PlanScan, f'{ns}/plan_scan')
             rh.wait_for(ros_node, client.service_is_ready, 15.0, 'plan_scan')
-            client.call_async(PlanScan.Request(surfaces='both', method='paper'))
-            ros_node.spin_for(0.2)
-            code = planner.stop(sig, 20.0)
+            req = PlanScan.Request(surfaces='both', method='model')
+            req.casing.mesh_file = str(path)
+            cpu0 = _cpu_s(planner.proc.pid)
+            future = client.call_async(req)
+            rh.wait_for(ros_node, lambda: future.done() or
+                        _cpu_s(planner.proc.pid) - cpu0 >= 0.5, 60.0,
+                        'the planner works on the request')
+            in_flight = not future.done()
+            code = planner.stop(sig, 60.0)
         problem = _clean(planner, code)
-        TABLE.add(f'{sig.name} to planner mid-request', problem or 'exit 0, no traceback')
+        TABLE.add(f'{sig.name} to planner mid-request ({len(mesh.faces)}-triangle mesh)',
+                  (problem or 'exit 0, no traceback') +
+                  f"; answered before exiting: {future.done()}")
+        assert in_flight, 'the planner answered before 0.5 s of CPU: not a mid-request stop'
         assert not problem, planner.output()[-3000:]

@@ -508,11 +508,12 @@ class BagContents:
 
 
 def read_bag(bag: Path, skip_types: Sequence[str] = ()) -> BagContents:
-    """Read (recovering if needed) and decode a bag with rosbags.
+    """Read (recovering if needed) and decode a bag with rosbags; every message must decode.
 
     :param bag: bag directory.
-    :param skip_types: message types not to decode (kept as raw bytes).
+    :param skip_types: message types not to decode (kept as raw bytes, not checked).
     :returns: the contents.
+    :raises AssertionError: naming the topic and the message when one does not decode.
     """
     from rosbags.highlevel import AnyReader
 
@@ -522,14 +523,16 @@ def read_bag(bag: Path, skip_types: Sequence[str] = ()) -> BagContents:
     out.recovered = ensure_readable(Path(bag)) is not None
     with AnyReader([Path(bag)]) as reader:
         for conn, stamp, raw in reader.messages():
+            items = out.topics.setdefault(conn.topic, [])
             if conn.msgtype in skip_types:
                 msg: Any = raw
             else:
                 try:
                     msg = reader.deserialize(raw, conn.msgtype)
-                except Exception:  # kept raw: malformed on purpose in some tests
-                    msg = raw
-            out.topics.setdefault(conn.topic, []).append((stamp * 1e-9, msg))
+                except Exception as exc:  # noqa: BLE001 - the bag is broken: say where
+                    raise AssertionError(f'{bag}: message {len(items)} of {conn.topic} '
+                                         f'({conn.msgtype}) does not decode: {exc}') from exc
+            items.append((stamp * 1e-9, msg))
     return out
 
 

@@ -9,6 +9,26 @@ class BagError(BringupError):
     """A bag cannot be written, read or recovered (missing, empty, corrupt, wrong layout)."""
 
 
+class DiskFull(BagError):
+    """The bag's file system has too little free space left to go on writing.
+
+    :param free: free bytes (for an unprivileged writer) at the check.
+    :param needed: bytes that had to stay free: ``min_free_bytes`` plus what closing the bag
+        takes.
+    :param where: the bag directory.
+    """
+
+    def __init__(self, free: int, needed: int, where: str) -> None:
+        """Keep the figures; the message says what is full and what to do."""
+        super().__init__(
+            f'disk full: {free / 2**20:.1f} MiB free on the file system of {where}, '
+            f'{needed / 2**20:.1f} MiB must stay free (min_free_bytes + what closing the bag '
+            'needs): the bag is closed; free space or record to another disk')
+        self.free = int(free)
+        self.needed = int(needed)
+        self.where = where
+
+
 class ReportError(BringupError):
     """The report cannot be computed from the given data (no plan, no points, bad parameter)."""
 

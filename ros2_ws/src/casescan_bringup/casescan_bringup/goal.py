@@ -12,7 +12,7 @@ from typing import Any, Callable, Optional, TextIO
 
 from .core.session_runs import RunLog
 from .core.sessionconf import progress_line
-from .errors import SessionError
+from .errors import SessionError, SimulatorDied
 from .session_client import SessionClient
 
 
@@ -46,6 +46,8 @@ class GoalRunner:
         self.feedback: Any = None
         self._rings = 0
         self._last_bar = 0.0
+        #: The goal being run: its handle and result future (None between goals).
+        self._running: Optional[tuple[Any, Any]] = None
 
     def _check(self, what: str) -> None:
         self.alive()
@@ -80,33 +82,58 @@ class GoalRunner:
             raise SessionError('the simulator rejected the execute_scan goal')
         self.say('scan started' if len(self.runs) == 1 else f'scan resumed from pose {start}')
         result_future = handle.get_result_async()
+        self._running = (handle, result_future)
         stopped_since: Optional[float] = None
         while not result_future.done():
-            self.alive()
+            try:
+                self.alive()
+            except SimulatorDied:
+                self._running = None  # its goal died with it
+                raise
             stopped_since = self._watch_protective_stop(stopped_since)
             name = self.interrupted()
             if name:
-                self._cancel(handle, result_future, name)
+                answered = self.cancel(f'{name}: cancelling the scan')
+                raise SessionError(f'interrupted by {name}; scan cancelled'
+                                   + ('' if answered else ' (no cancel answer)'))
             self.client.spin_once(0.05)
         if self.err.isatty():
             print(file=self.err)
+        self._running = None
         result = result_future.result().result
-        self.runs.finished(result.success, result.message, result.points, result.frames,
-                           result.last_completed_index)
+        self._finished(result)
         return result
 
-    def _cancel(self, handle: Any, result_future: Any, name: str) -> None:
-        """Cancel the goal (waiting up to 10 s for its end), then raise.
+    def _finished(self, result: Any) -> None:
+        self.runs.finished(result.success, result.message, result.points, result.frames,
+                           result.last_completed_index)
 
-        :raises SessionError: always (the session was interrupted).
+    def cancel(self, why: str, timeout: float = 10.0) -> bool:
+        """Cancel the goal being run, if any, and wait (bounded) for its result.
+
+        The simulator stops publishing when it ends the goal; the cancelled result, recorded
+        in the run log, says how many clouds it published (what the recorder must hold).
+
+        :param why: said on stderr.
+        :param timeout: s to wait for the result.
+        :returns: whether the goal ended (or none was running); False without an answer.
         """
-        self.say(f'{name}: cancelling the scan')
-        cancel = handle.cancel_goal_async()
-        end = time.monotonic() + 10.0
+        if self._running is None:
+            return True
+        handle, result_future = self._running
+        self._running = None
+        if result_future.done():
+            self._finished(result_future.result().result)
+            return True
+        self.say(why)
+        handle.cancel_goal_async()
+        end = time.monotonic() + timeout
         while not (result_future.done() or time.monotonic() > end):
             self.client.spin_once(0.05)
-        raise SessionError(f'interrupted by {name}; scan cancelled'
-                           + ('' if cancel.done() else ' (no cancel answer)'))
+        if not result_future.done():
+            return False
+        self._finished(result_future.result().result)
+        return True
 
     def _on_feedback(self, msg: Any) -> None:
         p = self.feedback = msg.feedback.progress
@@ -117,10 +144,13 @@ class GoalRunner:
         self._last_bar = now
         line = progress_line(p.progress, p.ring_index + 1, self._rings, p.pose_index,
                              p.pose_count, p.points, p.tracking)
-        if self.err.isatty():
-            print('\r' + line, end='', file=self.err, flush=True)
-        else:
-            print(line, file=self.err, flush=True)
+        try:
+            if self.err.isatty():
+                print('\r' + line, end='', file=self.err, flush=True)
+            else:
+                print(line, file=self.err, flush=True)
+        except OSError:  # the terminal hung up (the runner moves its output to a file)
+            pass
 
     def _watch_protective_stop(self, since: Optional[float]) -> Optional[float]:
         """Tell the operator about a protective stop; give up when it lasts too long.

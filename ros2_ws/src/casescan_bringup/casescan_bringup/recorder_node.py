@@ -4,15 +4,29 @@ Subscriptions are raw (``raw=True``): the serialized CDR bytes go into the bag a
 deserialise/reserialise. A writer thread drains a queue bounded in bytes; the bag is flushed
 (chunk closed, file flushed) every ``flush_period`` s, so a SIGKILL loses at most that much
 (``casescan-report`` recovers an unclosed bag). PointCloud2 messages whose declared sizes do not
-match their data are stored anyway, counted and reported. SIGINT/SIGTERM close the bag
-(``metadata.yaml`` written) and write the summary file.
+match their data are stored anyway, counted and reported.
+
+Stop (SIGINT, SIGTERM, SIGHUP): the recorder first *drains*, then closes the bag
+(``metadata.yaml`` written) and writes the summary file. In flight at the signal are the
+messages their publishers had written before it (DDS source timestamp not later than the
+signal) that have not been taken yet: in the reader's queue, in transit, or being repaired by
+the reliable protocol. The recorder keeps taking messages until none written before the signal
+has arrived for ``drain_quiet`` s, at most ``drain_timeout`` s (a second signal stops at
+once); messages written after the signal that arrive meanwhile are recorded too.
+
+Full disk: before every message the writer checks that ``min_free_bytes`` plus what closing the
+bag needs would stay free on the bag's file system. When not, the recorder stops recording,
+closes the bag (readable, ``metadata.yaml`` written), writes the summary (``disk_full``) and
+exits with code :data:`~casescan_bringup.core.bag.EXIT_DISK_FULL` (3); the session runner then
+stops the scan and says the disk is full.
 
 Parameters: ``bag_path``, ``topics``, ``types``, ``latched_topics``, ``best_effort_topics``,
-``depth``, ``flush_period``, ``max_queue_bytes``, ``status_period``, ``summary_file``.
-Publishes ``recorder/status`` (std_msgs/String, JSON).
+``depth``, ``flush_period``, ``max_queue_bytes``, ``min_free_bytes``, ``status_period``,
+``drain_quiet``, ``drain_timeout``, ``summary_file``. Publishes ``recorder/status`` (std_msgs/String, JSON).
 """
 from __future__ import annotations
 
+import errno
 import json
 import math
 import os
@@ -34,12 +48,23 @@ from casescan_common.node import run_node
 from casescan_common.params import declare_parameters
 
 from .conversions import message_class, qos_of, typestore_for
-from .core.bag import SESSION_TOPICS, BagWriter, TopicSpec
+from .core.bag import EXIT_DISK_FULL, SESSION_TOPICS, BagWriter, TopicSpec
 from .core.cloud import cloud_problem
-from .errors import BringupError, RecorderError
+from .errors import BringupError, DiskFull, RecorderError
 
 CLOUD_TYPE = 'sensor_msgs/msg/PointCloud2'
 _STOP = object()
+#: Default of ``min_free_bytes``: 64 MiB, about 7 s of the scanner's full rate (480,000
+#: points/s x 20 bytes per point = 9.6 MB/s in the bag; the MCAP records add < 0.1 %). Closing
+#: the bag needs far less (the pending chunk of at most 1 MiB plus one message, the summary of
+#: about 150 bytes per chunk written, ``metadata.yaml``: reserved on top, see
+#: :meth:`~casescan_bringup.core.bag.BagWriter.close_reserve`); the margin is for the other
+#: writers on the same disk (the session's logs, the report) and for whatever else fills it.
+MIN_FREE_BYTES = 64 * 2**20
+#: Default of ``drain_quiet``, s. Measured (tests/reliability/test_shutdown.py, 2 cores at load
+#: 15-23, 30 clouds of 240 kB in flight at the signal): the messages written before the signal
+#: kept arriving up to 3.0 s after it, never more than 0.17 s apart; 1 s is six times that gap.
+DRAIN_QUIET = 1.0
 
 
 def _rss_mb() -> float:
@@ -73,8 +98,16 @@ PARAMETERS: tuple[ParamSpec, ...] = (
               'often, s', (0.01, 60.0)),
     ParamSpec('max_queue_bytes', 512 * 2**20, 'bound of the write queue, bytes; messages '
               'beyond it are dropped and counted', (2**20, 2**34)),
+    ParamSpec('min_free_bytes', MIN_FREE_BYTES, 'bytes that must stay free on the file system '
+              'of the bag besides what closing the bag needs; when a message would eat into '
+              'them the recorder closes the bag (readable) and exits with code 3 (disk full). '
+              'Default 64 MiB = about 7 s at 480,000 points/s (9.6 MB/s)', (0, 2**40)),
     ParamSpec('status_period', 1.0, 'period of recorder/status, s', (0.05, 60.0),
               read_only=True),
+    ParamSpec('drain_quiet', DRAIN_QUIET, 'at a stop signal, keep recording until no message '
+              'written before the signal has arrived for this long, s', (0.0, 60.0)),
+    ParamSpec('drain_timeout', 10.0, 'at a stop signal, record at most this long before '
+              'closing the bag, s', (0.0, 600.0)),
     ParamSpec('summary_file', '', 'JSON summary written at the end; empty: <bag_path>/'
               'recorder_summary.json', read_only=True),
 )
@@ -118,7 +151,8 @@ class RecorderNode(Node):
         self.summary_path = Path(summary) if summary else self.bag_path / 'recorder_summary.json'
         self.typestore = typestore_for(types)
         self.writer = BagWriter(self.bag_path, self.specs, self.typestore,
-                                float(self.get_parameter('flush_period').value))
+                                float(self.get_parameter('flush_period').value),
+                                min_free_bytes=int(self.get_parameter('min_free_bytes').value))
         try:
             self.writer.open()
         except BringupError as exc:
@@ -129,6 +163,22 @@ class RecorderNode(Node):
         self.malformed = {s.name: 0 for s in self.specs if s.msgtype == CLOUD_TYPE}
         self.malformed_last = ''
         self.write_errors = 0
+        #: Set when the disk filled up: what was free, what had to stay free, the message.
+        self.disk_full: Optional[dict[str, Any]] = None
+        #: Messages received but not written because the disk was full, per topic.
+        self.unwritten = {s.name: 0 for s in self.specs}
+        #: Exit code the node asks for (:func:`casescan_common.node.run_node` returns it).
+        self.exit_code = 0
+        self._accepting = True
+        #: During a drain: the signal time (ns since the epoch), the monotonic time the last
+        #: message written before it arrived, and how many such messages arrived.
+        self._drain_since: Optional[int] = None
+        self._drain_last = 0.0
+        self.drained = 0
+        #: Seconds after the signal the last message written before it arrived, and the
+        #: longest wait for one (from the signal or the one before).
+        self.drain_last_s = 0.0
+        self.drain_gap_s = 0.0
         self._queue: queue.Queue = queue.Queue()
         self._queued_bytes = 0
         self.max_queue_depth = 0
@@ -161,14 +211,29 @@ class RecorderNode(Node):
                     return SetParametersResult(successful=False,
                                                reason='max_queue_bytes must be >= 1 MiB')
                 self.max_queue_bytes = p.value
+            elif p.name == 'min_free_bytes':
+                if not isinstance(p.value, int) or not 0 <= p.value <= 2**40:
+                    return SetParametersResult(
+                        successful=False, reason='min_free_bytes must be an integer in '
+                        '[0, 2^40] bytes')
+                self.writer.min_free_bytes = p.value
         return SetParametersResult(successful=True)
 
     def _callback(self, topic: str) -> Any:
-        def on_message(data: bytes) -> None:
+        def on_message(data: bytes, info: dict[str, Any]) -> None:
             stamp = time.time_ns()
             size = len(data)
             with self._lock:
                 self.received[topic] += 1
+                since = self._drain_since
+                if since is not None and int(info.get('source_timestamp') or 0) <= since:
+                    now = time.monotonic()
+                    self.drain_gap_s = max(self.drain_gap_s, now - self._drain_last)
+                    self._drain_last = now
+                    self.drained += 1
+                if not self._accepting:
+                    self.unwritten[topic] += 1
+                    return
                 if self._queued_bytes + size > self.max_queue_bytes:
                     self.dropped[topic] += 1
                     return
@@ -179,6 +244,35 @@ class RecorderNode(Node):
             if depth > self.max_queue_depth:
                 self.max_queue_depth = depth
         return on_message
+
+    def drain(self, hurry: threading.Event) -> None:
+        """Keep recording after a stop signal until what was written before it has arrived.
+
+        Runs in a helper thread while the node still spins (see
+        :func:`casescan_common.node.run_node`): returns once no message written before the
+        call has arrived for ``drain_quiet`` s, after ``drain_timeout`` s, when ``hurry`` is
+        set (a second signal) or when the recorder stopped recording (full disk).
+
+        :param hurry: set to stop at once.
+        """
+        quiet = float(self.get_parameter('drain_quiet').value)
+        timeout = float(self.get_parameter('drain_timeout').value)
+        start = time.monotonic()
+        with self._lock:
+            self._drain_since = time.time_ns()
+            self._drain_last = start
+        while not hurry.is_set() and self._accepting:
+            now = time.monotonic()
+            with self._lock:
+                last = self._drain_last
+            if now - last >= quiet or now - start >= timeout:
+                break
+            hurry.wait(min(0.02, quiet))
+        took = time.monotonic() - start
+        self.drain_last_s = self._drain_last - start
+        self.get_logger().info(f'stop: drained {self.drained} messages written before the '
+                               f'signal in {took:.2f} s (the last {self.drain_last_s:.2f} s '
+                               f'after the signal, the longest wait {self.drain_gap_s:.2f} s)')
 
     def _check_cloud(self, topic: str, data: bytes) -> None:
         try:
@@ -209,10 +303,39 @@ class RecorderNode(Node):
                 self._check_cloud(topic, data)
             try:
                 self.writer.write(topic, stamp, data)
-            except Exception as exc:  # disk full etc.: count, say so, keep running
+            except DiskFull as exc:
+                self._on_disk_full(exc, topic)
+                break
+            except OSError as exc:
+                if exc.errno not in (errno.ENOSPC, errno.EDQUOT):
+                    raise
+                # the disk filled faster than the free-space readings showed (another writer)
+                self.write_errors += 1
+                self._on_disk_full(exc, topic)
+                break
+            except Exception as exc:  # noqa: BLE001 - count, say so, keep running
                 self.write_errors += 1
                 self.get_logger().error(f'cannot write to the bag: {exc}',
                                         throttle_duration_sec=5.0)
+
+    def _on_disk_full(self, exc: Exception, topic: str) -> None:
+        """Stop recording (the disk is full) and end the node: :meth:`close` closes the bag.
+
+        :param exc: the :class:`DiskFull` refusal, or the ``ENOSPC`` error of a write.
+        :param topic: topic of the message that was not written.
+        """
+        with self._lock:
+            self._accepting = False
+            self.unwritten[topic] += 1
+        self.disk_full = {
+            'message': str(exc), 'free_bytes': getattr(exc, 'free', None),
+            'needed_bytes': getattr(exc, 'needed', None),
+            'min_free_bytes': self.writer.min_free_bytes, 'time': time.time(),
+            'written_bytes': self.writer.bytes_written}
+        self.get_logger().error(f'{exc}' if isinstance(exc, DiskFull) else
+                                f'disk full while writing: {exc}; the bag is closed')
+        self.exit_code = EXIT_DISK_FULL
+        self.context.try_shutdown()
 
     def status(self) -> dict[str, Any]:
         """Return the counts and health of the recorder as a dictionary."""
@@ -225,6 +348,9 @@ class RecorderNode(Node):
             'queue_depth': self._queue.qsize(), 'queue_bytes': self._queued_bytes,
             'max_queue_depth': self.max_queue_depth, 'max_queue_bytes': self.max_queued_bytes,
             'bytes_written': self.writer.bytes_written, 'flushes': self.writer.flushes,
+            'disk_full': self.disk_full, 'unwritten': dict(self.unwritten),
+            'drained': self.drained, 'drain_last_s': round(self.drain_last_s, 3),
+            'drain_gap_s': round(self.drain_gap_s, 3),
             'publishers': {spec.name: sub.get_publisher_count()
                            for spec, sub in zip(self.specs, self._subs)},
             'rss_mb': _rss_mb()}
@@ -245,10 +371,24 @@ class RecorderNode(Node):
         self._subs = []
         self._queue.put(_STOP)
         self._thread.join()
+        while True:  # left in the queue by a writer stopped for a full disk
+            try:
+                item = self._queue.get_nowait()
+            except queue.Empty:
+                break
+            if item is not _STOP:
+                self.unwritten[item[0]] += 1
         final = self.status()
         self.writer.set_custom_data('casescan_recorder', json.dumps(
-            {k: final[k] for k in ('received', 'dropped', 'malformed_clouds')}))
-        self.writer.close()
+            {k: final[k] for k in ('received', 'dropped', 'malformed_clouds', 'disk_full',
+                                   'unwritten')}))
+        try:
+            self.writer.close()
+        except OSError as exc:
+            self.get_logger().error(
+                f'cannot close the bag {self.bag_path}: {exc}; casescan-report recovers it up '
+                'to its last flushed chunk once there is space')
+            final['close_error'] = str(exc)
         final['open'] = False
         try:
             self.summary_path.parent.mkdir(parents=True, exist_ok=True)
@@ -264,6 +404,10 @@ def _close(node: RecorderNode) -> None:
     lost = sum(final['dropped'].values())
     print(f"casescan_recorder: closed {final['bag']}: "
           f"{sum(final['written'].values())} messages written, {lost} dropped", file=sys.stderr)
+    if final['disk_full']:
+        print(f"casescan_recorder: error: {final['disk_full']['message']} "
+              f"({sum(final['unwritten'].values())} messages received after it not written)",
+              file=sys.stderr)
 
 
 def main(args: Optional[list[str]] = None) -> int:
@@ -272,7 +416,7 @@ def main(args: Optional[list[str]] = None) -> int:
     :returns: exit code 0, or 1 when the bag cannot be created or the topics are bad.
     """
     return run_node(RecorderNode, label='casescan_recorder', errors=(BringupError,),
-                    error_prefix='error: ', close=_close, args=args)
+                    error_prefix='error: ', close=_close, drain=RecorderNode.drain, args=args)
 
 
 if __name__ == '__main__':

@@ -3,9 +3,17 @@
 Starts the recorder, the I/O node, the simulator and the planner as processes in the session
 namespace with the YAML files of ``config/``, waits until they are in the graph, asks the
 planner for the plan (``plan_scan``, published and latched on ``scan_plan``), arms the I/O,
-runs ``execute_scan`` with a progress bar on stderr, stops the recorder first and then the
-nodes, writes the report and prints the summary table. SIGINT or SIGTERM cancels the goal,
-closes the bag and stops every process; the exit code is then non-zero.
+runs ``execute_scan`` with a progress bar on stderr, stops the nodes without losing a cloud
+(see :meth:`Session.stop_processes`), writes the report and prints the summary table. SIGINT,
+SIGTERM or SIGHUP (the terminal closed; the runner's output then goes on in
+``logs/session.log``) cancels the goal, closes the bag and stops every process; the exit code
+is then non-zero. A second signal cuts the waits of the stop short. The children get SIGTERM
+when the runner dies (parent-death signal), also when it is killed, so a new session can start
+at once; the bag of a killed session is readable (closed by the recorder, or recovered by
+``casescan-report``).
+
+A full disk: the recorder closes the bag before the disk is full (``recorder.min_free_bytes``)
+and exits with code 3; the runner stops the scan, says that the disk is full and exits 1.
 
 Failures mid-session: a simulator that dies is started again and the goal is resumed from the
 last completed pose (``start_index``; up to ``session.max_restarts`` times); the runs, the gap
@@ -25,12 +33,14 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any, Optional, Sequence
 
+from casescan_common.core.processes import parent_death_signal
 from casescan_common.core.ros_args import ros_args
 from casescan_common.executables import ExecutableNotFound, executable_path
 from casescan_planner.core.kinds import SURFACE_CHOICES
 from casescan_planner.core.methods import method_names
 
 from .conversions import plan_request
+from .core.bag import EXIT_DISK_FULL
 from .core.session_runs import RunLog, recorder_loss
 from .core.sessionconf import load_config
 from .core.supervisor import Supervisor
@@ -76,9 +86,12 @@ def node_commands(config: dict[str, Any], namespace: str, bag: Path,
     scale and point rate (it takes the casing and the scanner from the plan).
     """
     s = config['session']
+    rec = s['recorder']
     recorder = [str(executable('casescan_bringup', 'recorder')), *ros_args(
         namespace=namespace, params={'bag_path': str(bag),
-                                     'flush_period': float(s['recorder']['flush_period'])})]
+                                     'flush_period': float(rec['flush_period']),
+                                     **({'min_free_bytes': int(rec['min_free_bytes'])}
+                                        if 'min_free_bytes' in rec else {})})]
     commands = [('recorder', 'casescan_recorder', recorder)]
     params = {'sim': {'time_scale': float(s['time_scale']),
                       'point_rate': float(s['point_rate'])}}
@@ -121,7 +134,10 @@ class Session:
         self.err = log if log is not None else sys.stderr
         #: Set by the signal handler: the name of the signal that interrupted the runner.
         self.interrupted: Optional[str] = None
-        self.supervisor = Supervisor(self.env(), self.out / 'logs', self.out / 'pids.json')
+        #: Signals received (a second one cuts the drain short).
+        self.interrupts = 0
+        self.supervisor = Supervisor(self.env(), self.out / 'logs', self.out / 'pids.json',
+                                     preexec=parent_death_signal(signal.SIGTERM))
         self.client = SessionClient(self.ns, self.check)
         #: One entry per execute_scan goal sent (see :class:`RunLog`).
         self.runs = RunLog()
@@ -133,13 +149,22 @@ class Session:
         self.result: Any = None
         self.report_files: dict[str, Path] = {}
         self.summary: dict[str, Any] = {}
+        #: Why the session failed (None when it did not).
+        self.failure: Optional[str] = None
         #: Set when the recorder died: what the bag lost (see :meth:`recover_bag`).
         self.recorder_lost: Optional[dict[str, Any]] = None
+        #: Set when the recorder closed the bag for a full disk: its ``disk_full`` summary.
+        self.disk_full: Optional[dict[str, Any]] = None
+        #: The drain at the stop: clouds expected and received (see :meth:`drain`).
+        self.drained: dict[str, Any] = {}
 
     # ---------------------------------------------------------------- helpers
     def say(self, text: str) -> None:
         """Print a message line on stderr."""
-        print(f'[session] {text}', file=self.err, flush=True)
+        try:
+            print(f'[session] {text}', file=self.err, flush=True)
+        except OSError:  # the terminal hung up (the SIGHUP handler moves the output)
+            pass
 
     def env(self) -> dict[str, str]:
         """Environment of the children: this one, discovery on localhost unless set."""
@@ -171,6 +196,8 @@ class Session:
         code = child.returncode
         if child.label == 'sim' and sim_may_die:
             raise SimulatorDied(code)
+        if child.label == 'recorder' and code == EXIT_DISK_FULL:
+            raise SessionError(self._disk_full_message())
         if child.label == 'recorder' and self.recorder_lost is None:
             self.recorder_lost = {'exit_code': code,
                                   'last_status': dict(self.client.recorder_status)}
@@ -179,6 +206,28 @@ class Session:
                 'stopped; the bag keeps what was flushed (see "recorder lost" below)')
         raise SessionError(f'{child.label} ({child.argv[0]}) exited with code {code}; its '
                            f'last output:\n{child.tail()}')
+
+    def _disk_full_message(self) -> str:
+        """Say that the disk is full, with the recorder's figures (its summary file)."""
+        info: dict[str, Any] = {}
+        try:
+            summary = json.loads((self.bag / 'recorder_summary.json').read_text())
+            info = summary.get('disk_full') or {}
+            info['messages_written'] = sum(summary.get('written', {}).values())
+        except (OSError, ValueError):
+            pass
+        self.disk_full = info or {'message': 'the recorder exited with code '
+                                             f'{EXIT_DISK_FULL} (disk full)'}
+        closed = (self.bag / 'metadata.yaml').exists()
+        mib = [f'{v / 2**20:.1f} MiB' if isinstance(v, int) else '?' for v in
+               (info.get('free_bytes'), info.get('min_free_bytes'))]
+        return (f'the disk is full: the recorder stopped with {mib[0]} free on the file '
+                f'system of {self.bag} (it keeps recorder.min_free_bytes = {mib[1]} free, '
+                'and what closing the bag needs); the scan is stopped; ' + (
+                    f"the bag is closed and readable ({info.get('messages_written', '?')} "
+                    'messages)' if closed else 'the bag was not closed: casescan-report '
+                    'recovers it once there is space') +
+                '; free space or write the session to another disk (--out)')
 
     # ---------------------------------------------------------------- steps
     def start_processes(self) -> None:
@@ -190,8 +239,22 @@ class Session:
                  f'(logs in {self.supervisor.logs})')
 
     def stop_processes(self) -> dict[str, int]:
-        """Stop the recorder first (bag closed), then the nodes; return the exit codes."""
-        return self.supervisor.stop(float(self.s['stop_timeout']))
+        """Stop the scan and the processes without losing a cloud; return the exit codes.
+
+        In flight at the stop are the clouds the simulator has published that the recorder has
+        not received yet. So: (1) a goal still running is cancelled (bounded): the simulator
+        stops publishing and its result says how many clouds it published; (2) the recorder is
+        given up to ``drain_timeout`` to receive them (:meth:`drain`); (3) the simulator is
+        stopped first, then the recorder (which drains once more and closes the bag while the
+        other nodes still run), then io and planner.
+        """
+        if self.client.node is not None:
+            try:
+                self.goals.cancel('stopping: cancelling the scan')
+                self.drain()
+            except BringupError as exc:  # the client failed: stop the processes anyway
+                self.say(f'warning: {exc}')
+        return self.supervisor.stop(float(self.s['stop_timeout']), order=['sim', 'recorder'])
 
     def wait_for_nodes(self) -> None:
         """Wait until every child's node is in the graph.
@@ -245,19 +308,50 @@ class Session:
                                           int(self.s.get('max_restarts', 2)), self.say)
         return self.result
 
+    def expected_clouds(self) -> Optional[int]:
+        """Point clouds the simulator published in this session, or None when unknown.
+
+        The last run's result (also of a cancelled goal) gives its frames; the clouds of the
+        earlier runs are what the recorder had received when the last run started. Unknown
+        when the last goal gave no result (the simulator did not answer).
+        """
+        run = self.runs.last
+        if run is None:
+            return 0
+        if run.get('frames') is None:
+            return None
+        return int(run.get('recorded_before', 0)) + int(run['frames'])
+
     def drain(self) -> None:
-        """Wait until the recorder has received every point cloud the simulator published."""
-        frames = int(getattr(self.result, 'frames', 0)) if self.result is not None else 0
-        if self.runs.last is not None:  # a resumed scan: the earlier runs' clouds are in
-            frames += int(self.runs.last.get('recorded_before', 0))
-        end = time.monotonic() + float(self.s['drain_timeout'])
-        while time.monotonic() < end and not self.interrupted:
+        """Wait (bounded) until the recorder has received every cloud the simulator published.
+
+        Waits for :meth:`expected_clouds` in ``recorder/status`` with an empty write queue, or,
+        when that number is unknown, until the recorder's count holds still for 2.5 s; at
+        most ``drain_timeout`` s, cut short by a second signal. Nothing to wait for when the
+        recorder is gone.
+        """
+        recorder = next((c for c in self.supervisor.children if c.label == 'recorder'), None)
+        if recorder is None or not recorder.running() or self.disk_full is not None:
+            return
+        expected = self.expected_clouds()
+        start = time.monotonic()
+        end = start + float(self.s['drain_timeout'])
+        count, since = -1, start
+        got = self.client.received('points')
+        while time.monotonic() < end and self.interrupts < 2 and recorder.running():
             self.client.spin_once(0.1)
-            st = self.client.recorder_status
-            if self.client.received('points') >= frames and st.get('queue_depth', 1) == 0:
-                return
-        self.say(f"warning: the recorder received {self.client.received('points')} of "
-                 f'{frames} point clouds before it was stopped')
+            got = self.client.received('points')
+            empty = self.client.recorder_status.get('queue_depth', 1) == 0
+            if got != count:
+                count, since = got, time.monotonic()
+            if empty and (got >= expected if expected is not None
+                          else time.monotonic() - since >= 2.5):
+                break
+        self.drained = {'expected': expected, 'received': got,
+                        'waited_s': round(time.monotonic() - start, 3)}
+        if expected is not None and got < expected:
+            self.say(f'warning: the recorder received {got} of {expected} point clouds '
+                     'before it was stopped')
 
     # ---------------------------------------------------------------- whole session
     def run(self) -> int:
@@ -274,7 +368,6 @@ class Session:
             result = self.execute()
             if not result.success:
                 failure = f'the scan failed: {result.message}'
-            self.drain()
         except BringupError as exc:
             failure = str(exc)
         finally:
@@ -292,6 +385,7 @@ class Session:
             code = EXIT_FAILED
         if failure:
             self.say(f'error: {failure}')
+        self.failure = failure
         if self.recorder_lost is not None:
             self.recover_bag()
         self.write_session_file()
@@ -301,7 +395,8 @@ class Session:
 
     def write_session_file(self) -> None:
         """Write ``session.json``: the runs, the gaps, and what the recorder lost."""
-        data = {'runs': self.runs.rows(), 'recorder_lost': self.recorder_lost}
+        data = {'runs': self.runs.rows(), 'recorder_lost': self.recorder_lost,
+                'disk_full': self.disk_full, 'drain': self.drained}
         try:
             (self.out / 'session.json').write_text(json.dumps(data, indent=2))
         except OSError as exc:
@@ -350,7 +445,7 @@ class Session:
                 session_runs=self.runs.rows() if len(self.runs) > 1 else None,
                 recorder_lost=self.recorder_lost)
             self.summary = report.summary
-        except BringupError as exc:
+        except (BringupError, OSError) as exc:  # OSError: the disk is full
             self.say(f'no report: {exc}')
 
     def print_summary(self, exit_codes: dict[str, int]) -> None:
@@ -373,6 +468,8 @@ class Session:
         if res is not None:
             print(f'  result: {"success" if res.success else "FAILED"}: {res.message}; '
                   f'{res.points} points in {res.frames} frames, wall {res.wall_duration:.1f} s')
+        if self.failure and (res is None or res.success):
+            print(f'  result: FAILED: {self.failure.splitlines()[0]}')
         if len(self.runs) > 1:
             print('  runs (the simulator was restarted and the scan resumed):')
             for i, row in enumerate(self.runs.rows()):
@@ -390,6 +487,28 @@ class Session:
         print(f'bag: {self.bag}')
         if self.report_files:
             print(f"report: {self.report_files['markdown']}")
+
+
+def follow_output(log: Path) -> None:
+    """Send this process's stdout and stderr (file descriptors 1 and 2) to ``log``.
+
+    After a hang-up the terminal is gone and every write to it fails (``EIO``); the runner's
+    output goes on in the file instead, so it can still stop the processes and write the
+    report.
+    """
+    try:
+        log.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(log, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+    except OSError:
+        fd = os.open(os.devnull, os.O_WRONLY)
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os.dup2(fd, 1)
+    os.dup2(fd, 2)
+    os.close(fd)
 
 
 def parser() -> argparse.ArgumentParser:
@@ -428,10 +547,13 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     session = Session(config, out, report=not args.no_report)
 
     def on_signal(signum: int, _frame: Any) -> None:
-        session.interrupted = signal.Signals(signum).name
+        if signum == signal.SIGHUP:
+            follow_output(session.out / 'logs' / 'session.log')
+        session.interrupts += 1
+        session.interrupted = session.interrupted or signal.Signals(signum).name
 
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, on_signal)
     code = session.run()
     if session.interrupted:
         print(f'session: interrupted by {session.interrupted}; processes stopped, bag closed: '

@@ -27,6 +27,9 @@ session:
     cell: 0.005
   recorder:
     flush_period: 0.5
+    # min_free_bytes: bytes the recorder keeps free on the bag's disk; below, it closes the
+    # bag and the session stops with "the disk is full" (default and reasoning:
+    # docs/parameters/recorder.md)
   # Node processes: package, executable, node name, params file in this folder.
   nodes:
     planner: {package: casescan_planner, executable: planner_node, name: casescan_planner,

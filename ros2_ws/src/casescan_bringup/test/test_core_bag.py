@@ -15,7 +15,7 @@ from casescan_bringup import report_cli  # noqa: E402
 from casescan_bringup.core.bag import (SESSION_TOPICS, BagWriter, TopicSpec,  # noqa: E402
                                        ensure_readable, make_typestore, read_mcap_records)
 from casescan_bringup.session_bag import load_session, report_from_bag  # noqa: E402
-from casescan_bringup.errors import BagError  # noqa: E402
+from casescan_bringup.errors import BagError, DiskFull  # noqa: E402
 from helpers import SMALL, small_cone, write_session_bag  # noqa: E402
 
 MSG_DIR = Path(__file__).resolve().parents[2] / 'casescan_msgs' / 'msg'
@@ -97,6 +97,71 @@ def test_unclosed_bag_is_recovered_up_to_the_last_flush(tmp_path):
     assert (tmp_path / 'bag' / 'truncated' / 'bag.mcap.truncated').exists()
     assert ensure_readable(tmp_path / 'bag') is None  # complete now
     assert_distro_jazzy(tmp_path / 'bag')
+
+
+class SmallDisk:
+    """A disk of ``capacity`` bytes holding the bag directory: free = capacity - bytes in it.
+
+    The oracle is the size of the files on disk (``stat``), not the writer's own counts.
+    """
+
+    def __init__(self, bag: Path, capacity: int) -> None:
+        self.bag = bag
+        self.capacity = capacity
+
+    def used(self) -> int:
+        return sum(f.stat().st_size for f in self.bag.rglob('*') if f.is_file()) \
+            if self.bag.exists() else 0
+
+    def free(self) -> int:
+        return self.capacity - self.used()
+
+
+@pytest.mark.parametrize('size,min_free', [(200, 0), (150_000, 0), (150_000, 2**20),
+                                           (3 * 2**20, 2**20)],
+                         ids=['200 B, min_free 0', '150 kB, min_free 0',
+                              '150 kB, min_free 1 MiB', '3 MiB (> a chunk), min_free 1 MiB'])
+def test_writer_stops_before_the_disk_is_full_and_the_bag_closes(tmp_path, size, min_free):
+    """Messages are refused (DiskFull) while min_free_bytes + the close still fit; close fits."""
+    store = make_typestore([('casescan_msgs', MSG_DIR)])
+    specs = list(SESSION_TOPICS)
+    bag = tmp_path / 'bag'
+    writer = BagWriter(bag, specs, store, flush_period=0.05, min_free_bytes=min_free)
+    disk = SmallDisk(bag, 0)
+    writer.free_bytes = disk.free  # the writer reads free space from the small disk
+    disk.capacity = 12 * 2**20 + min_free
+    writer.open()
+    rng = np.random.default_rng(0)
+    written = 0
+    with pytest.raises(DiskFull) as refused:
+        for i in range(2 * disk.capacity // size + 100):
+            topic = specs[i % len(specs)].name if size < 1000 else 'points'
+            data = bytes(4) + rng.bytes(size)  # opaque payload: the writer does not decode
+            writer.write(topic, 1000 + i, data)
+            written += 1
+    assert written > 0
+    assert 'disk full' in str(refused.value) and 'min_free_bytes' in str(refused.value)
+    assert disk.free() >= min_free + size  # refused before the disk was full
+    writer.close()
+    assert disk.free() >= min_free, (disk.free(), min_free)  # the close fitted in the reserve
+    with_meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert with_meta['message_count'] == written
+    from rosbags.highlevel import AnyReader
+    with AnyReader([bag]) as reader:
+        assert sum(1 for _ in reader.messages()) == written
+
+
+def test_writer_refuses_to_open_on_a_full_disk(tmp_path):
+    store = make_typestore()
+    writer = BagWriter(tmp_path / 'bag', [TopicSpec('x', 'std_msgs/msg/Bool')], store,
+                       min_free_bytes=2**20)
+    writer.free_bytes = lambda: 2**20  # below min_free_bytes + what closing needs
+    with pytest.raises(DiskFull, match='disk full'):
+        writer.open()
+    assert not (tmp_path / 'bag').exists()
+    with pytest.raises(BagError, match='min_free_bytes'):
+        BagWriter(tmp_path / 'b', [TopicSpec('x', 'std_msgs/msg/Bool')], store,
+                  min_free_bytes=-1)
 
 
 def test_writer_refuses_bad_configuration(tmp_path):

@@ -153,3 +153,53 @@ def test_bad_configuration_exits_non_zero_with_a_message(tmp_path):
     out = subprocess.run(argv, env=ros_environment(), capture_output=True, text=True,
                          timeout=30)
     assert out.returncode == 1 and 'nope_msgs/msg/X' in out.stderr
+
+
+def test_full_disk_closes_the_bag_and_exits_3(ros_node, tmp_path):
+    """On a 16 MiB tmpfs: the recorder closes a readable bag before the disk is full, exit 3."""
+    from casescan_common.testing import NodeProcess, executable_path, ros_environment
+    from casescan_common.testing import free_bytes, small_tmpfs
+    from sensor_msgs.msg import PointCloud2
+    from std_msgs.msg import String
+
+    min_free = 4 * 2**20
+    with small_tmpfs(tmp_path / 'disk', 16) as disk:
+        bag = disk / 'bag'
+        argv = [str(executable_path('casescan_bringup', 'recorder')), '--ros-args', '-r',
+                f'__ns:={NS}', '-p', f'bag_path:={bag}', '-p', 'flush_period:=0.1',
+                '-p', 'status_period:=0.2', '-p', f'min_free_bytes:={min_free}']
+        proc = NodeProcess(argv, ros_environment())
+        try:
+            proc.wait_for_node(f'{NS}/casescan_recorder', 20)
+            status: list = []
+            ros_node.node.create_subscription(
+                String, f'{NS}/recorder/status', lambda m: status.append(json.loads(m.data)),
+                10)
+            pub = ros_node.node.create_publisher(PointCloud2, f'{NS}/points', 100)
+            assert ros_node.spin_until(lambda: pub.get_subscription_count() > 0, 15)
+            rng = np.random.default_rng(5)
+            sent = 0
+            end = time.monotonic() + 120
+            while proc.running():  # 20,000 points = 400 kB a cloud: 16 MiB in ~40 clouds
+                assert time.monotonic() < end, 'the recorder did not stop on the full disk'
+                assert sent < 400, 'the recorder goes on writing past the disk size'
+                pub.publish(cloud_msg(rng.random((20000, 3)), stamp_ns=sent))
+                sent += 1
+                ros_node.spin_for(0.02)
+            code = proc.proc.wait(10)
+        finally:
+            if proc.running():
+                proc.stop(signal.SIGKILL, 5)
+        out = proc.output()
+        free_after = free_bytes(disk)
+        assert code == 3, out
+        assert 'disk full' in out and 'Traceback' not in out and 'No space left' not in out, out
+        assert free_after >= min_free, (free_after, min_free)  # the close fitted
+        summary = json.loads((bag / 'recorder_summary.json').read_text())
+        assert summary['disk_full']['min_free_bytes'] == min_free
+        decoded = read_bag(bag)  # every message decodes; metadata.yaml written
+        clouds = decoded.get(f'{NS}/points', [])
+        assert len(clouds) == summary['written'][f'{NS}/points'] > 10
+        assert [c.header.stamp.nanosec for c in clouds] == list(range(len(clouds)))
+        assert summary['received'][f'{NS}/points'] == \
+            len(clouds) + summary['unwritten'][f'{NS}/points']

@@ -1,28 +1,104 @@
-"""The one ``main()`` of every casescan node: init, spin, clean stop on SIGINT and SIGTERM.
+"""The one ``main()`` of every casescan node: init, spin, clean stop on SIGINT, SIGTERM, SIGHUP.
 
-SIGINT and SIGTERM both end the process with exit code 0 and no traceback (rclpy's handlers
-shut the context down, which ends the spin with ``ExternalShutdownException``, or Python's
-SIGINT handler raises ``KeyboardInterrupt``). An error the node's constructor raises for bad
-start-up parameters is printed as one line and gives the node's error exit code.
+The stop signals (:data:`STOP_SIGNALS`: Ctrl-C, ``kill``, the terminal closed) are caught by
+Python handlers that do nothing themselves; the signal number reaches a helper thread through
+``signal.set_wakeup_fd`` at once, also while the main thread waits inside rcl. That thread runs
+the node's optional *drain* (the recorder keeps receiving what was published before the signal)
+and then shuts the context down, which ends the spin. A second signal during the drain cuts it
+short. No ``KeyboardInterrupt`` is ever raised, so no frame (a ``__del__`` in the middle of
+rclpy's teardown) is interrupted, and every stop is exit code 0 with no traceback.
+
+An error the node's constructor raises for bad start-up parameters is printed as one line and
+gives the node's error exit code. A node may ask for another exit code: it sets its attribute
+``exit_code`` and shuts its context down (the recorder after it closed its bag on a full disk).
 """
 from __future__ import annotations
 
+import os
 import signal
 import sys
-from typing import Callable, Optional, Sequence
+import threading
+from typing import Any, Callable, Optional, Sequence
 
 import rclpy
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
+#: Signals that stop a node cleanly: interrupt (Ctrl-C), terminate, hang-up (terminal closed).
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+#: A drain: called in a helper thread with the node and an event that is set when a second
+#: signal asks to stop at once; it returns when the node may stop (bounded by the node).
+Drain = Callable[[Any, threading.Event], None]
+
+
+def _ignore(_signum: int, _frame: Any) -> None:
+    """Python-level handler of the stop signals: the work is done by :class:`StopSignals`."""
+
+
+class StopSignals:
+    """Hands the stop signals to ``on_signal`` in a helper thread, as soon as they arrive.
+
+    Install from the main thread (``signal.set_wakeup_fd`` requires it).
+
+    :param on_signal: called (in the helper thread ``casescan-signals``) with each signal's
+        name, in order of arrival.
+    :param signals: the signals to catch.
+    """
+
+    def __init__(self, on_signal: Callable[[str], None],
+                 signals: Sequence[int] = STOP_SIGNALS) -> None:
+        """Prepare (nothing installed until :meth:`install`)."""
+        self.on_signal = on_signal
+        self.signals = tuple(signals)
+        self._old: dict[int, Any] = {}
+        self._old_fd = -1
+        self._read_fd = self._write_fd = -1
+        self._thread: Optional[threading.Thread] = None
+
+    def install(self) -> None:
+        """Catch the signals and start the helper thread."""
+        self._read_fd, self._write_fd = os.pipe()
+        os.set_blocking(self._write_fd, False)
+        self._old_fd = signal.set_wakeup_fd(self._write_fd, warn_on_full_buffer=False)
+        for sig in self.signals:
+            self._old[sig] = signal.signal(sig, _ignore)
+        self._thread = threading.Thread(target=self._run, name='casescan-signals', daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while True:
+            try:
+                data = os.read(self._read_fd, 64)
+            except OSError:
+                return
+            if not data:
+                return
+            for number in data:
+                if number in self.signals:
+                    self.on_signal(signal.Signals(number).name)
+
+    def uninstall(self) -> None:
+        """Give the signals their previous handlers back and end the helper thread."""
+        if self._thread is None:
+            return
+        for sig, old in self._old.items():
+            signal.signal(sig, old if old is not None else signal.SIG_DFL)
+        signal.set_wakeup_fd(self._old_fd)
+        os.close(self._write_fd)  # the helper reads end-of-file and returns
+        self._thread.join(1.0)
+        os.close(self._read_fd)
+        self._thread = None
+
 
 def run_node(make_node: Callable[[], Node], *, label: str,
              errors: tuple[type[BaseException], ...] = (), error_code: int = 1,
              error_prefix: str = '', executor: Optional[Callable[[], Executor]] = None,
              close: Optional[Callable[[Node], None]] = None,
+             drain: Optional[Drain] = None,
              args: Optional[Sequence[str]] = None) -> int:
-    """Create the node, spin it until SIGINT/SIGTERM, destroy it; return the exit code.
+    """Create the node, spin it until a stop signal, destroy it; return the exit code.
 
     :param make_node: builds the node (after ``rclpy.init``).
     :param label: prefix of the error line (the node name).
@@ -34,35 +110,69 @@ def run_node(make_node: Callable[[], Node], *, label: str,
     :param executor: builds the executor (default a ``SingleThreadedExecutor``).
     :param close: called with the node before the executor shuts down and the node is
         destroyed (stop worker threads, close files, print a summary).
+    :param drain: run at the first stop signal, while the node still spins (see
+        :data:`Drain`); None stops at once.
     :param args: command line for ``rclpy.init`` (default ``sys.argv``).
-    :returns: 0 after a clean stop, ``error_code`` after one of ``errors``.
+    :returns: 0 after a clean stop, ``error_code`` after one of ``errors``, or the node's
+        ``exit_code`` attribute when it set one.
     """
-    # With SIGINT ignored (a process started from a background shell), Python would never
-    # raise KeyboardInterrupt; rclpy's own handlers (ALL) cover SIGINT and SIGTERM.
-    signal.signal(signal.SIGINT, signal.default_int_handler)
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.ALL)
-    spinner = executor() if executor is not None else SingleThreadedExecutor()
     node: Optional[Node] = None
+    hurry = threading.Event()
+    lock = threading.Lock()
+    stopping: list[str] = []
+
+    def stop_after_drain(current: Node) -> None:
+        try:
+            drain(current, hurry)  # type: ignore[misc]
+        finally:
+            rclpy.try_shutdown()
+
+    def on_signal(name: str) -> None:
+        with lock:
+            stopping.append(name)
+            first = len(stopping) == 1
+            current = node
+        if not first:
+            hurry.set()
+        elif drain is not None and current is not None:
+            threading.Thread(target=stop_after_drain, args=(current,), name='casescan-drain',
+                             daemon=True).start()
+        else:
+            rclpy.try_shutdown()
+
+    signals = StopSignals(on_signal)
+    signals.install()
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    spinner = executor() if executor is not None else SingleThreadedExecutor()
     code = 0
     try:
-        node = make_node()
-        spinner.add_node(node)
+        built = make_node()
+        with lock:
+            node = built
+            early = bool(stopping)
+        if early:  # a signal arrived while the node was being built
+            rclpy.try_shutdown()
+        spinner.add_node(built)
         spinner.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except ExternalShutdownException:
         pass
     except errors as exc:
         print(f'{label}: {error_prefix}{exc}', file=sys.stderr)
         code = error_code
     except Exception:  # noqa: BLE001
-        # A signal can shut the context down while the executor builds its wait set (an
-        # RCLError or an invalid handle): that is the signal, not an error.
+        # A signal can shut the context down while the node is built or the executor builds
+        # its wait set (an RCLError or an invalid handle): that is the signal, not an error.
         if rclpy.ok():
             raise
     finally:
+        hurry.set()
         if node is not None and close is not None:
             close(node)
         spinner.shutdown(timeout_sec=1.0)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        signals.uninstall()
+    if code == 0 and node is not None:
+        code = int(getattr(node, 'exit_code', 0) or 0)
     return code

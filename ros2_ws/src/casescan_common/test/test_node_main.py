@@ -25,6 +25,9 @@ class Probe(Node):
         if sys.argv[1] == 'fail':
             raise Boom('bad start-up value')
         self.create_timer(0.05, lambda: print('spinning', flush=True))
+        if sys.argv[1] == 'exit5':  # the node asks for exit code 5 and stops itself
+            self.exit_code = 5
+            self.create_timer(0.3, self.context.try_shutdown)
 
 def close(node):
     print('closed', node.get_name(), flush=True)
@@ -34,7 +37,8 @@ sys.exit(run_node(Probe, label='probe', errors=(Boom,), error_code=4, error_pref
 '''
 
 
-@pytest.mark.parametrize('sig', [signal.SIGTERM, signal.SIGINT], ids=['SIGTERM', 'SIGINT'])
+@pytest.mark.parametrize('sig', [signal.SIGTERM, signal.SIGINT, signal.SIGHUP],
+                         ids=['SIGTERM', 'SIGINT', 'SIGHUP'])
 def test_signal_ends_the_node_cleanly(sig) -> None:
     child = ChildProcess([sys.executable, '-c', NODE, 'run'], ros_environment())
     end = time.monotonic() + 30
@@ -51,3 +55,11 @@ def test_start_up_error_gives_its_exit_code_and_one_line() -> None:
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 4
     assert out.stderr.strip() == 'probe: bad: bad start-up value'
+
+
+def test_a_node_sets_its_exit_code() -> None:
+    out = subprocess.run([sys.executable, '-c', NODE, 'exit5'], env=ros_environment(),
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 5, out.stderr
+    assert 'closed casescan_main_probe' in out.stdout
+    assert 'Traceback' not in out.stderr

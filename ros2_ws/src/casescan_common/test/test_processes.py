@@ -7,6 +7,8 @@ import subprocess
 import sys
 import time
 
+import pytest
+
 from casescan_common.core.processes import ChildProcess, stop_process
 
 IGNORES_TERM = ('import signal, time; signal.signal(signal.SIGTERM, signal.SIG_IGN); '
@@ -70,3 +72,42 @@ def test_log_file_and_default_signal_dispositions(tmp_path) -> None:
     assert child.stop(signal.SIGINT, timeout=10.0) == -signal.SIGINT
     assert (tmp_path / 'child.log').read_text().startswith('ready')
     assert child.tail(1) == 'KeyboardInterrupt' and child.output().startswith('ready')
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f'/proc/{pid}/stat') as f:
+            return f.read().rsplit(')', 1)[-1].split()[0] != 'Z'
+    except OSError:
+        return False
+
+
+#: A parent that starts a child (sleeping 60 s), with or without the parent-death signal,
+#: prints the child's pid and waits to be killed.
+PARENT = (
+    'import sys, time\n'
+    'from casescan_common.core.processes import ChildProcess, parent_death_signal\n'
+    'pre = parent_death_signal() if sys.argv[1] == "pdeathsig" else None\n'
+    f'c = ChildProcess([sys.executable, "-c", {WAITS!r}], {{}}, log=sys.argv[2], preexec=pre)\n'
+    'print("child", c.pid, flush=True)\n'
+    'time.sleep(60)\n')
+
+
+@pytest.mark.parametrize('mode', ['pdeathsig', 'none'])
+def test_parent_death_signal_ends_the_child_when_the_parent_is_killed(mode: str,
+                                                                      tmp_path) -> None:
+    """SIGKILL of the parent: its child gets SIGTERM (and ends) only with the preexec."""
+    parent = ChildProcess([sys.executable, '-c', PARENT, mode, str(tmp_path / 'child.log')],
+                          dict(os.environ))
+    wait_output(parent, 'child')
+    child = int(parent.output().split()[1])
+    assert _alive(child)
+    os.kill(parent.pid, signal.SIGKILL)
+    end = time.monotonic() + 5.0
+    while _alive(child) and time.monotonic() < end:
+        time.sleep(0.05)
+    survived = _alive(child)
+    if survived:
+        os.kill(child, signal.SIGKILL)
+    parent.stop(timeout=1.0)
+    assert survived == (mode == 'none')

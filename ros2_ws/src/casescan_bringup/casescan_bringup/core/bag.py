@@ -9,6 +9,11 @@ flushed chunk, and :func:`recover_bag` rebuilds a complete bag (summary, footer,
 
 Bags are self-describing: every connection carries its full message definition (casescan_msgs
 included), so any rosbag2 reader decodes them without the message packages.
+
+Free space: :class:`BagWriter` refuses a message (:class:`~casescan_bringup.errors.DiskFull`)
+when writing it would leave less than ``min_free_bytes`` plus what closing the bag needs
+(:meth:`BagWriter.close_reserve`: the pending chunk, the MCAP summary, ``metadata.yaml``) free
+on the bag's file system, so the bag can always be closed and read.
 """
 from __future__ import annotations
 
@@ -27,12 +32,19 @@ from rosbags.rosbag2.metadata import parse_qos
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
-from ..errors import BagError
+from ..errors import BagError, DiskFull
 
 #: rosbag2 metadata version written: 8 is the version of ROS 2 Jazzy's rosbag2.
 BAG_VERSION = 8
 #: ``ros_distro`` of the metadata (rosbags writes its own name there; rosbag2 the distro).
 ROS_DISTRO = 'jazzy'
+#: Free space is read from the file system (``statvfs``) at least every this many bytes written
+#: and every :data:`SPACE_CHECK_PERIOD` s; in between it is estimated from the bytes written.
+SPACE_CHECK_BYTES = 2**20
+#: Exit code of the recorder after it closed its bag because the disk was full
+#: (:class:`~casescan_bringup.errors.DiskFull`); the session runner reports a full disk.
+EXIT_DISK_FULL = 3
+SPACE_CHECK_PERIOD = 0.1
 MCAP_MAGIC = b'\x89MCAP0\r\n'
 _OP_HEADER, _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 1, 2, 3, 4, 5, 6
 
@@ -116,14 +128,21 @@ class BagWriter:
     :param typestore: typestore knowing every ``msgtype`` of ``topics``.
     :param flush_period: close the pending chunk and flush the file at least this often, s.
     :param fsync: also ``fsync`` on every flush (survives a power loss, costs latency).
-    :raises BagError: when a topic type is unknown to the typestore or ``flush_period <= 0``.
+    :param min_free_bytes: bytes that must stay free on the bag's file system besides what
+        closing the bag needs (:meth:`close_reserve`); a message that would eat into them is
+        refused with :class:`~casescan_bringup.errors.DiskFull` (the bag stays closable).
+    :raises BagError: when a topic type is unknown to the typestore, ``flush_period <= 0`` or
+        ``min_free_bytes < 0``.
     """
 
     def __init__(self, path: Path, topics: Sequence[TopicSpec], typestore: Typestore,
-                 flush_period: float = 0.5, fsync: bool = False) -> None:
+                 flush_period: float = 0.5, fsync: bool = False,
+                 min_free_bytes: int = 0) -> None:
         """Validate the configuration; the bag is created by :meth:`open`."""
         if not flush_period > 0:
             raise BagError(f'flush_period must be > 0 s, got {flush_period}')
+        if min_free_bytes < 0:
+            raise BagError(f'min_free_bytes must be >= 0, got {min_free_bytes}')
         unknown = [t.msgtype for t in topics if t.msgtype not in typestore.fielddefs]
         if unknown:
             raise BagError(f'message types not in the typestore: {sorted(set(unknown))}')
@@ -136,6 +155,7 @@ class BagWriter:
         self.typestore = typestore
         self.flush_period = float(flush_period)
         self.fsync = bool(fsync)
+        self.min_free_bytes = int(min_free_bytes)
         self.counts: dict[str, int] = {t.name: 0 for t in topics}
         self.bytes_written = 0
         self.flushes = 0
@@ -143,12 +163,74 @@ class BagWriter:
         self._connections: dict = {}
         self._last_flush = time.monotonic()
         self._dirty = False
+        #: Free bytes at the last ``statvfs``, when it was read, bytes written since.
+        self._free = 0
+        self._free_at = -1e9
+        self._since_free = 0
+
+    def free_bytes(self) -> int:
+        """Free bytes for an unprivileged writer on the file system of the bag (``statvfs``).
+
+        Read on the bag directory once it exists, else on its nearest existing parent.
+        """
+        where = self.path
+        while not where.exists() and where != where.parent:
+            where = where.parent
+        st = os.statvfs(where)
+        return int(st.f_bavail) * int(st.f_frsize)
+
+    def close_reserve(self, extra: int = 0) -> int:
+        """Bytes that closing the bag writes, with ``extra`` more bytes in the pending chunk.
+
+        The pending chunk (rosbags writes it once it exceeds 1 MiB, or :meth:`flush` does),
+        its message indexes and chunk index, the summary (schemas, channels, one chunk index
+        per chunk written, statistics), the metadata record and ``metadata.yaml``; rounded up
+        generously (64 KiB more), so the estimate is never short.
+
+        :param extra: bytes of a message about to be written.
+        """
+        storage = self._writer.storage if self._writer is not None else None
+        pending = storage.chunk.bio.tell() if storage is not None else 0
+        chunks = len(storage.chunks) if storage is not None else 0
+        defs = sum(len(s.data) + 64 for s in storage.schemas) if storage is not None else 0
+        channels = len(self.topics)
+        per_chunk = 128 + 26 * channels          # chunk index + message index records
+        metadata = 4096 + 1024 * channels        # rosbag2 metadata: record and metadata.yaml
+        return (pending + int(extra) + 32 * (int(extra) // 2**20 + 1) + defs
+                + 512 * channels + per_chunk * (chunks + 2) + 2 * metadata + 2**16)
+
+    def check_space(self, extra: int = 0) -> None:
+        """Refuse ``extra`` more bytes when they would leave too little free space.
+
+        Free space is read with ``statvfs`` every :data:`SPACE_CHECK_BYTES` bytes and every
+        :data:`SPACE_CHECK_PERIOD` s, and whenever the estimate comes within one
+        :data:`SPACE_CHECK_BYTES` of the limit; in between it is the last reading minus the
+        bytes written since.
+
+        :param extra: bytes about to be written.
+        :raises DiskFull: when fewer than ``min_free_bytes + close_reserve(extra)`` bytes would
+            stay free.
+        """
+        needed = self.min_free_bytes + self.close_reserve(extra)
+        now = time.monotonic()
+        estimate = self._free - self._since_free - int(extra)
+        if (self._since_free >= SPACE_CHECK_BYTES or now - self._free_at >= SPACE_CHECK_PERIOD
+                or estimate < needed + SPACE_CHECK_BYTES):
+            self._free = self.free_bytes()
+            self._free_at = now
+            self._since_free = 0
+            estimate = self._free - int(extra)
+        if estimate < needed:
+            raise DiskFull(self._free - self._since_free, needed, str(self.path))
 
     def open(self) -> None:
         """Create the bag directory and the connections, and flush them to disk.
 
+        :raises DiskFull: when the file system has less than ``min_free_bytes`` plus what
+            closing an empty bag needs free.
         :raises BagError: when the directory exists or the storage cannot be created.
         """
+        self.check_space()
         try:
             writer = Writer(self.path, version=BAG_VERSION, storage_plugin=StoragePlugin.MCAP)
             writer.open()
@@ -179,6 +261,8 @@ class BagWriter:
         :param topic: a topic given at construction.
         :param timestamp_ns: receive time, ns since the epoch.
         :param data: the serialized message.
+        :raises DiskFull: when the message would leave too little free space (it is not
+            written; the bag can still be closed).
         :raises BagError: when the bag is not open or the topic is unknown.
         """
         if self._writer is None:
@@ -187,9 +271,11 @@ class BagWriter:
             connection = self._connections[topic]
         except KeyError:
             raise BagError(f'topic {topic!r} is not recorded in {self.path}') from None
+        self.check_space(len(data))
         self._writer.write(connection, int(timestamp_ns), data)
         self.counts[topic] += 1
         self.bytes_written += len(data)
+        self._since_free += len(data) + 31
         self._dirty = True
         if time.monotonic() - self._last_flush >= self.flush_period:
             self.flush()

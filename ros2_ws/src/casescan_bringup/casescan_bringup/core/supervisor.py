@@ -6,9 +6,10 @@ them in start order, writes their pids to ``pids.json``, says which one died, re
 with the same command line, and stops them in a given order (recorder first by default, so
 its bag is closed while the nodes still run).
 
-Places to extend (issue 18): a parent-death signal for the children goes into the
-``preexec`` hook (it runs in every child before exec); a different stop order (simulator
-first, then drain the recorder) is the ``order`` argument of :meth:`Supervisor.stop`.
+The session runner passes :func:`casescan_common.core.processes.parent_death_signal` as the
+``preexec`` hook (it runs in every child before exec), so a runner that is killed takes its
+children with it; it stops them simulator first (the ``order`` argument of
+:meth:`Supervisor.stop`).
 """
 from __future__ import annotations
 
@@ -103,10 +104,10 @@ class Supervisor:
     def stop(self, timeout: float, order: Optional[Sequence[str]] = None) -> dict[str, int]:
         """Stop every child (SIGTERM, ``timeout`` s, SIGKILL); return label -> exit code.
 
-        :param order: labels in the order to stop them; children not named follow in start
-            order. Default: start order.
+        :param order: labels in the order to stop them (labels of no child are skipped);
+            children not named follow in start order. Default: start order.
         """
-        first = [self.child(label) for label in (order or ())]
+        first = [c for label in (order or ()) for c in self.children if c.label == label]
         rest = [c for c in self.children if c not in first]
         return {c.label: c.stop(timeout=timeout) for c in first + rest}
 

@@ -4,10 +4,13 @@ ROS-free. A :class:`ChildProcess` runs in a session of its own (so a signal to t
 process group does not reach it and a kill of its group reaches all of its threads' helpers),
 starts with the default SIGINT/SIGTERM dispositions, and sends its output either to a log file
 or to an in-memory buffer. :func:`stop_process` is the one way to stop one: a signal, a bounded
-wait, then SIGKILL of its process group.
+wait, then SIGKILL of its process group. :func:`parent_death_signal` makes a child end with the
+process that started it, also when that one is killed (``SIGKILL`` leaves no time to stop
+anything).
 """
 from __future__ import annotations
 
+import ctypes
 import os
 import signal
 import subprocess
@@ -18,6 +21,8 @@ from typing import IO, Callable, Optional, Sequence
 
 #: Seconds to wait for a process after SIGKILL of its group.
 KILL_WAIT = 5.0
+#: ``prctl`` option of Linux: the signal a process gets when its parent thread ends.
+PR_SET_PDEATHSIG = 1
 
 
 def default_signals() -> None:
@@ -29,6 +34,33 @@ def default_signals() -> None:
     """
     signal.signal(signal.SIGINT, signal.SIG_DFL)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+def parent_death_signal(sig: int = signal.SIGTERM) -> Callable[[], None]:
+    """Return a ``preexec`` that makes the child get ``sig`` when this process ends.
+
+    The child asks Linux for ``sig`` at its parent's death (``prctl(PR_SET_PDEATHSIG)``), so
+    a parent that is killed (``SIGKILL``, out of memory) takes its children with it; with the
+    default ``SIGTERM`` they stop as on any ``SIGTERM`` (the recorder closes its bag). Should
+    the parent have died between fork and ``prctl``, the child ends at once. Linux sends the
+    signal when the *thread* that started the child ends: start children from a thread that
+    lives as long as the process (the main thread). Elsewhere than Linux it does nothing.
+
+    :param sig: signal the child receives.
+    :returns: the function to run in the child between fork and exec (call it in the parent
+        process, which it records as the parent).
+    """
+    parent = os.getpid()
+
+    def preexec() -> None:
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(PR_SET_PDEATHSIG, int(sig), 0, 0, 0)
+        except (OSError, AttributeError):  # no prctl: not Linux
+            return
+        if os.getppid() != parent:  # the parent is already gone
+            os._exit(128 + int(sig))
+    return preexec
 
 
 def stop_process(proc: subprocess.Popen, sig: int = signal.SIGTERM,

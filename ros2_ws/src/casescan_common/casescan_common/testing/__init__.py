@@ -10,13 +10,16 @@ from each package's source directory). Helpers for test code:
 - :class:`~.rosnode.RosTestNode`: an rclpy node in a context of its own, spun on demand;
 - :class:`~.nodes.NodeProcess`, :func:`~.nodes.start_node`: node executables as processes;
 - :func:`~casescan_common.executables.executable_path` (re-exported here);
-- :func:`~.reports.emit_report`: a text (a table of cases) printed at the end of the run.
+- :func:`~.reports.emit_report`: a text (a table of cases) printed at the end of the run;
+- :func:`~.disks.small_tmpfs`, :func:`~.disks.fill_to`: a small disk for full-disk tests.
 """
 from casescan_common.executables import executable_path
+from casescan_common.testing.disks import fill_to, free_bytes, small_tmpfs
 from casescan_common.testing.domain import claim_domain, ros_environment
 from casescan_common.testing.nodes import NodeProcess, node_argv, start_node
 from casescan_common.testing.reports import emit_report
 from casescan_common.testing.rosnode import RosTestNode
 
 __all__ = ['NodeProcess', 'RosTestNode', 'claim_domain', 'emit_report', 'executable_path',
-           'node_argv', 'ros_environment', 'start_node']
+           'fill_to', 'free_bytes', 'node_argv', 'ros_environment', 'small_tmpfs',
+           'start_node']
