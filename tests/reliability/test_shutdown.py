@@ -148,7 +148,8 @@ def test_recorder_mid_write_stops_cleanly(ros_node: rh.RosTestNode, tmp_path: Pa
     assert not problem, rec.output()[-3000:]
     assert closed and not contents.recovered
     assert in_bag == written > 0
-    assert in_bag == sent, f'{sent - in_bag} of {sent} clouds published before the signal lost' + rec.output()[-2000:]
+    assert in_bag == sent, (f'{sent - in_bag} of {sent} clouds published before the signal lost'
+                            + rec.output()[-2000:])
 
 
 def _cpu_s(pid: int) -> float:

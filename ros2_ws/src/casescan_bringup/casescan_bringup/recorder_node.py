@@ -22,7 +22,8 @@ stops the scan and says the disk is full.
 
 Parameters: ``bag_path``, ``topics``, ``types``, ``latched_topics``, ``best_effort_topics``,
 ``depth``, ``flush_period``, ``max_queue_bytes``, ``min_free_bytes``, ``status_period``,
-``drain_quiet``, ``drain_timeout``, ``summary_file``. Publishes ``recorder/status`` (std_msgs/String, JSON).
+``drain_quiet``, ``drain_timeout``, ``summary_file``. Publishes ``recorder/status``
+(std_msgs/String, JSON).
 """
 from __future__ import annotations
 
