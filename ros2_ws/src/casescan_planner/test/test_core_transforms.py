@@ -65,6 +65,34 @@ def test_round_trip_batch_and_single():
     assert tf.matrix_from_quat(q[3]).shape == (3, 3)
 
 
+def test_single_matrix_path_equals_the_batch_path_to_the_bit():
+    # one (3, 3) matrix goes through a scalar path; the batch (numpy) path is its oracle:
+    # every pivot (random rotations, half turns about each axis and a diagonal), the sign
+    # rule, and matrices at and beyond the 1e-6 rotation tolerance
+    R = list(tf.matrix_from_quat(_random_quats(2000, seed=7)))
+    R += [tf.rot_x(np.pi), tf.rot_y(np.pi), tf.rot_z(np.pi), np.eye(3),
+          tf.matrix_from_quat(tf.quat_from_axis_angle([1, 1, 0], np.pi)),
+          tf.matrix_from_quat(tf.quat_from_axis_angle([0, 1, 1], np.pi - 1e-9))]
+    batch = tf.quat_from_matrix(np.array(R))
+    single = np.array([tf.quat_from_matrix(r) for r in R])
+    assert np.array_equal(single, batch)
+    pivots = {int(np.argmax(np.abs(q))) for q in batch}
+    assert pivots == {0, 1, 2, 3}
+    skewed = np.eye(3)
+    for eps, ok in ((2.5e-7, True), (2e-6, False)):   # R R^T - I: 5e-7, 4e-6
+        skewed[0, 0] = 1.0 + eps
+        for arg in (skewed, skewed[None]):
+            if ok:
+                tf.quat_from_matrix(arg)
+            else:
+                with pytest.raises(TransformError, match='proper rotation'):
+                    tf.quat_from_matrix(arg)
+    reflection = np.diag([1.0, 1.0, -1.0])
+    for arg in (reflection, reflection[None]):
+        with pytest.raises(TransformError, match='proper rotation'):
+            tf.quat_from_matrix(arg)
+
+
 def test_matrix_from_quat_normalises():
     q = np.array([0.0, 0.0, np.sin(0.3), np.cos(0.3)])
     assert np.allclose(tf.matrix_from_quat(5.0 * q), tf.rot_z(0.6))
