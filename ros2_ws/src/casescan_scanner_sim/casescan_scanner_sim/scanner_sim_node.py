@@ -19,7 +19,7 @@ import os
 import sys
 import threading
 import time
-from typing import Any, List, Optional, Tuple
+from typing import Any, Callable, List, Optional, Tuple
 
 import numpy as np
 
@@ -152,6 +152,29 @@ def _parameter_table() -> Tuple[ParamSpec, ...]:
 #: The simulator's parameters (declared from this table; docs/parameters/scanner_sim_node.md
 #: is generated from it: python tools/gen_param_docs.py).
 PARAMETERS = _parameter_table()
+
+
+def executor_options(param: Callable[[str], Any], layout: CellLayout) -> ex.ExecutorOptions:
+    """Return the executor options of a goal from the simulator's parameters.
+
+    :param param: the value of a parameter by name (the node's, or a params file's values
+        over the :data:`PARAMETERS` defaults, as the session benchmark runs the core).
+    :param layout: the cell (its turntable's speed limits).
+    :returns: the options.
+    """
+    seed = int(param('seed'))
+    return ex.ExecutorOptions(
+        frame_rate=float(param('frame_rate')), point_rate=float(param('point_rate')),
+        noise=bool(param('noise')), collision_margin=float(param('collision_margin')),
+        collision_stride=int(param('collision_stride')),
+        heartbeat_rate=float(param('heartbeat_rate')),
+        unreachable=str(param('unreachable')),
+        positioner_mode=str(param('positioner.mode')),
+        tracker_stride=int(param('tracker_stride')),
+        batch_frames=int(param('batch_frames')),
+        seed=None if seed < 0 else seed,
+        motion=mo.cell_motion(layout, accel=float(param('accel')),
+                              transit_speed=float(param('transit_speed'))))
 
 
 class ScannerSimNode(Node):
@@ -714,19 +737,7 @@ class ScannerSimNode(Node):
             return self._abort(goal_handle, self._sim_error)
         sim = self._sim
         assert sim is not None
-        seed = int(self._p('seed'))
-        options = ex.ExecutorOptions(
-            frame_rate=float(self._p('frame_rate')), point_rate=float(self._p('point_rate')),
-            noise=bool(self._p('noise')), collision_margin=float(self._p('collision_margin')),
-            collision_stride=int(self._p('collision_stride')),
-            heartbeat_rate=float(self._p('heartbeat_rate')),
-            unreachable=str(self._p('unreachable')),
-            positioner_mode=str(self._p('positioner.mode')),
-            tracker_stride=int(self._p('tracker_stride')),
-            batch_frames=int(self._p('batch_frames')),
-            seed=None if seed < 0 else seed,
-            motion=mo.cell_motion(sim['layout'], accel=float(self._p('accel')),
-                                  transit_speed=float(self._p('transit_speed'))))
+        options = executor_options(self._p, sim['layout'])
         io_mode = self._p('trigger_source') == 'io'
         trigger = self._io_trigger_source(scale) if io_mode else 'plan'
         try:
@@ -765,7 +776,8 @@ class ScannerSimNode(Node):
     def _loop(self, goal_handle: Any, runner: ex.ScanExecutor, n: int, scale: float,
               io_mode: bool) -> ExecuteScan.Result:
         """Run the simulation loop of one goal and return its result."""
-        frame_id = str(self._p('frame_id'))
+        # the per-frame topics go out as serialized messages (see cv.FrameSerializer)
+        ser = cv.FrameSerializer(str(self._p('frame_id')), JOINT_NAMES)
         dt = 1.0 / runner.options.frame_rate
         fb_period = 1.0 / float(self._p('feedback_rate'))
         wall0 = time.monotonic()
@@ -786,20 +798,17 @@ class ScannerSimNode(Node):
             last = fr
             stamp_s = clock0 + fr.sim_time
             self._clock_s = stamp_s
-            stamp = cv.time_msg(stamp_s)
             with self._pub_lock:
                 if scale != 1.0:
-                    self._publish(self._pub_clock, cv.clock_msg(stamp_s))
+                    self._publish(self._pub_clock, ser.clock(stamp_s))
                 if fr.points.shape[0]:
-                    self._publish(self._pub_points, cv.cloud_msg(fr.points, fr.intensity,
-                                                                 fr.line, frame_id, stamp))
+                    self._publish(self._pub_points,
+                                  ser.cloud(fr.points, fr.intensity, fr.line, stamp_s))
                 if fr.sim_time >= next_state - 1e-9:
                     next_state = fr.sim_time + state_period
                     if fr.measured_pose is not None:
-                        self._publish(self._pub_pose,
-                                      cv.pose_stamped_msg(fr.measured_pose, frame_id, stamp))
-                    self._publish(self._pub_joints, cv.joint_state_msg(fr.joints, JOINT_NAMES,
-                                                                       stamp))
+                        self._publish(self._pub_pose, ser.pose(fr.measured_pose, stamp_s))
+                    self._publish(self._pub_joints, ser.joints(fr.joints, stamp_s))
                     self._publish_state_tf(stamp_s, fr.joints, fr.yaw)
             self._set_outputs(program_running=fr.program_running, scan_active=fr.scan_active,
                               protective_stop=fr.protective_stop, tracking=fr.tracked)
@@ -825,7 +834,7 @@ class ScannerSimNode(Node):
             now = time.monotonic()
             if now - last_fb >= fb_period or changed:
                 last_fb = now
-                prog = cv.progress_msg(runner.stats, fr, n, stamp)
+                prog = cv.progress_msg(runner.stats, fr, n, cv.time_msg(stamp_s))
                 self._publish(self._pub_status, prog)
                 goal_handle.publish_feedback(ExecuteScan.Feedback(progress=prog))
             # pacing: simulated time runs at scale x real time; a halted robot is simulated
