@@ -267,8 +267,10 @@ class IoNode(Node):
                 self._modbus_error = ''
             now = self._core_now()
             for name, value in inputs.items():
-                # Levels are written on change; the heartbeat bit counts when it toggles.
-                if self._modbus_inputs.get(name) != value:
+                # Levels are written on change; the heartbeat bit counts when it toggles,
+                # so its first read (a level, not a toggle) is no heartbeat.
+                previous = self._modbus_inputs.get(name)
+                if previous != value and not (name == 'heartbeat' and previous is None):
                     self._module.set_input(name, value, now)
             self._modbus_inputs = dict(inputs)
             self._module.update(now)

@@ -286,3 +286,136 @@ def test_modbus_backend_drives_a_remote_module(launch_node: Any, ros_node: Any) 
         assert io.wait_state('FAULT')
         assert proc.stop(signal.SIGTERM) == 0
         assert not any(module.outputs().values())   # outputs written low on shutdown
+
+
+class ModbusBeat:
+    """The robot's heartbeat bit on a simulated Modbus module, toggled from a thread.
+
+    :ivar toggles: wall-clock (``time.time()``, the nodes' system clock) of every toggle, s.
+    """
+
+    def __init__(self, module: ModbusSimulator, period: float = 0.05) -> None:
+        """Prepare (not started)."""
+        import threading
+        self.module, self.period = module, period
+        self.toggles: List[float] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        bit = False
+        while not self._stop.is_set():
+            bit = not bit
+            try:
+                self.module.set_input('heartbeat', bit)
+            except Exception:  # noqa: BLE001 - the module was stopped: the robot beats on
+                break          # into the void, nothing arrives any more
+            self.toggles.append(time.time())
+            self._stop.wait(self.period)
+
+    def start(self) -> 'ModbusBeat':
+        """Start toggling."""
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        """Stop toggling: the bit stays at its last level (a stuck heartbeat)."""
+        self._stop.set()
+        self._thread.join(5.0)
+
+
+def _stamp(msg: Any) -> float:
+    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+
+def _modbus_io(launch_node: Any, ros_node: Any, module: ModbusSimulator,
+               timeout: float) -> Tuple[Any, IoClient]:
+    module.set_inputs({'door_closed': True, 'light_curtain_clear': True})
+    proc = launch_node('casescan_io', 'io_node', params={
+        'backend': 'modbus', 'modbus.host': '127.0.0.1', 'modbus.port': module.port,
+        'modbus.poll_rate': 100.0, 'require_heartbeat': True,
+        'heartbeat_timeout': timeout})
+    proc.wait_for_node('casescan_io', 20.0)
+    io = IoClient(ros_node)
+    assert ros_node.spin_until(lambda: bool(io.states) and io.state().safety_ok, 10.0), \
+        proc.output()
+    return proc, io
+
+
+def _heartbeat_fault(ros_node: Any, io: Any) -> Any:
+    # io/state and io/events are separate topics: the event may come after the state
+    ros_node.spin_until(lambda: any(e.to_name == 'FAULT' for e in io.events), 5.0)
+    faults = [e for e in io.events if e.to_name == 'FAULT']
+    assert len(faults) == 1, [(e.from_name, e.to_name, e.cause) for e in io.events]
+    assert faults[0].fault == io.state().FAULT_HEARTBEAT, faults[0].cause
+    return faults[0]
+
+
+def test_modbus_heartbeat_arms_scans_and_a_stuck_bit_faults(launch_node: Any,
+                                                            ros_node: Any) -> None:
+    """The robot heartbeat over Modbus, watchdog on: arming, scanning, a stuck bit.
+
+    The watchdog's decision is judged on the node's own time line (the fault event's stamp
+    is the moment the module's clock passed the deadline), not on when the test saw it:
+    the fault is stamped exactly ``heartbeat_timeout`` after the last heartbeat the node
+    read, which it read at most one (loaded-machine) poll delay after the robot wrote it.
+    """
+    timeout = 0.5
+    with ModbusSimulator('127.0.0.1', 0) as module:
+        proc, io = _modbus_io(launch_node, ros_node, module, timeout)
+        refused = io.call('arm', data=True)
+        assert not refused.success and 'heartbeat' in refused.message
+        beat = ModbusBeat(module).start()
+        try:
+            assert ros_node.spin_until(lambda: io.state().robot_heartbeat_ok, 10.0), \
+                proc.output()
+            assert io.call('arm', data=True).success
+            module.set_inputs({'program_running': True, 'tracking': True, 'scan_active': True})
+            assert ros_node.spin_until(lambda: module.outputs()['scanner_trigger'], 10.0)
+            assert io.wait_state('ACQUIRING')
+            # still beating after several timeouts: no fault
+            ros_node.spin_for(3 * timeout)
+            assert io.state().state_name == 'ACQUIRING'
+        finally:
+            beat.stop()
+        assert io.wait_state('FAULT', 10.0), proc.output()
+        fault = _heartbeat_fault(ros_node, io)
+        assert ros_node.spin_until(lambda: not module.outputs()['scanner_trigger'], 10.0)
+        assert module.outputs()['fault_to_robot']
+        seen = _stamp(fault) - timeout          # when the node read its last heartbeat
+        assert beat.toggles[0] - 0.002 <= seen, (seen, beat.toggles[0])
+        # read after the robot's last write, within a poll delay (< 0.4 s even under load):
+        # a watchdog longer than `timeout` or a bit read long after it toggled fails here
+        assert beat.toggles[-1] - 0.002 <= seen <= beat.toggles[-1] + 0.4, \
+            (seen - beat.toggles[-1])
+        refused = io.call('reset')
+        assert not refused.success and 'heartbeat' in refused.message
+        assert proc.stop(signal.SIGTERM) == 0
+        assert 'Traceback' not in proc.output()
+
+
+def test_unreachable_modbus_module_faults_within_the_watchdog(launch_node: Any,
+                                                              ros_node: Any) -> None:
+    """The module goes away while armed: FAULT no later than ``heartbeat_timeout`` after."""
+    timeout = 0.5
+    module = ModbusSimulator('127.0.0.1', 0).start()
+    try:
+        proc, io = _modbus_io(launch_node, ros_node, module, timeout)
+        beat = ModbusBeat(module).start()
+        assert ros_node.spin_until(lambda: io.state().robot_heartbeat_ok, 10.0), proc.output()
+        assert io.call('arm', data=True).success and io.wait_state('ARMED')
+        gone = time.time()
+        module.stop()                 # the beats stop with it: nothing reaches the node
+        beat.stop()
+    finally:
+        module.stop()
+    assert io.wait_state('FAULT', 10.0), proc.output()
+    fault = _heartbeat_fault(ros_node, io)
+    # the node read its last heartbeat before the module went away, and faulted one
+    # watchdog timeout after that read: never later than `timeout` after the module went
+    assert _stamp(fault) <= gone + timeout + 0.002, (_stamp(fault) - gone)
+    assert _stamp(fault) - timeout >= beat.toggles[0] - 0.002
+    assert 'Modbus' in proc.output()  # the lost connection is logged
+    assert proc.running()
+    assert proc.stop(signal.SIGTERM) == 0
+    assert 'Traceback' not in proc.output()
