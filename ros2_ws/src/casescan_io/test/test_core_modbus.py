@@ -69,18 +69,25 @@ def test_bad_arguments_rejected() -> None:
 
 
 def test_polled_module_drives_the_trigger_coil(sim: ModbusSimulator) -> None:
-    """Field inputs -> Modbus -> state machine -> Modbus -> trigger coil, in a poll loop."""
+    """Field inputs -> Modbus -> state machine -> Modbus -> trigger coil, in a poll loop.
+
+    The state machine runs on a clock of polls (5 ms per exchange at the 200 Hz poll rate),
+    not on the wall clock: a loaded machine that stalls the poll thread stalls the module's
+    time with it, so the 0.5 s watchdog measures polls, and timing is no source of failure.
+    """
     lock = threading.Lock()
-    t0 = time.monotonic()
     module = IoModule(IoConfig(switching_latency=0.0, debounce=0.0, heartbeat_timeout=0.5),
                       now=0.0)
     backend = ModbusBackend('127.0.0.1', sim.port, device_id=3, poll_rate=200.0, timeout=1.0)
+
+    def clock() -> float:
+        return backend.exchanges * (1.0 / 200.0)
     last: Dict[str, bool] = {}
     errors: List[str] = []
 
     def on_inputs(inputs: Dict[str, bool]) -> None:
         with lock:
-            now = time.monotonic() - t0
+            now = clock()
             for name, value in inputs.items():
                 if name == 'heartbeat':
                     if last.get(name) != value:      # a heartbeat is a toggle of the bit
@@ -114,7 +121,7 @@ def test_polled_module_drives_the_trigger_coil(sim: ModbusSimulator) -> None:
     try:
         assert wait_for(lambda: module.image().heartbeat_ok and module.image().safety_ok)
         with lock:
-            assert module.arm(True, time.monotonic() - t0).ok
+            assert module.arm(True, clock()).ok
         sim.set_inputs({'program_running': True, 'tracking': True, 'scan_active': True})
         assert wait_for(lambda: sim.outputs()['scanner_trigger'])
         assert module.state == State.ACQUIRING and sim.outputs()['tracker_ok_to_robot']

@@ -54,6 +54,8 @@ class IoClient:
                        'inject': InjectFault}
         self._beat = False
         self._beat_timer: Optional[Any] = None
+        #: System-clock time (the nodes' clock) of every heartbeat published, s.
+        self.beats: List[float] = []
 
     def connected(self, timeout: float = 10.0) -> bool:
         """Wait until the publishers are matched and a state message arrived."""
@@ -75,6 +77,7 @@ class IoClient:
             def beat() -> None:
                 self._beat = not self._beat
                 self.publish('robot/heartbeat', self._beat)
+                self.beats.append(time.time())
             beat()
             self._beat_timer = self.node.create_timer(period, beat)
 
@@ -121,13 +124,19 @@ def test_trigger_chain_safety_fault_and_refusals(launch_node: Any, ros_node: Any
     assert ros_node.spin_until(lambda: io.trigger() is True, 5.0), proc.output()
     assert io.wait_state('ACQUIRING')
 
-    sent = time.monotonic()
+    # The fault is decided inside the service call (its event is stamped between request and
+    # reply on the node's clock); how long the trigger then takes is the switching latency,
+    # tested exactly on simulated time (test_sim_time_switching_latency_delays_the_trigger);
+    # the wall-clock round trip is a benchmark figure, not a test bound.
+    sent = time.time()
     assert io.call('set_safety', data=False).success
+    replied = time.time()
     assert ros_node.spin_until(lambda: io.trigger() is False, 5.0)
-    drop = io.triggers[-1][0] - sent
-    print(f'\ntrigger drop after io/set_safety false: {drop * 1000:.1f} ms (round trip incl.)')
-    assert drop < 0.5
     assert io.wait_state('FAULT')
+    assert ros_node.spin_until(lambda: any(e.to_name == 'FAULT' for e in io.events), 5.0)
+    fault_event = [e for e in io.events if e.to_name == 'FAULT'][0]
+    assert sent - 0.002 <= _stamp(fault_event) <= replied + 0.002, \
+        (_stamp(fault_event) - sent, replied - sent)
     # the outputs follow the state after the switching latency
     assert ros_node.spin_until(lambda: io.state().fault_to_robot, 5.0)
     state = io.state()
@@ -168,10 +177,15 @@ def test_heartbeat_loss_faults(launch_node: Any, ros_node: Any) -> None:
     assert io.call('arm', data=True).success
     assert io.wait_state('ARMED')
     io.heartbeat(False)
-    stopped = time.monotonic()
+    last_beat = io.beats[-1]
     assert io.wait_state('FAULT', 5.0)
-    waited = time.monotonic() - stopped
-    assert 0.2 <= waited < 1.5, waited
+    # On the node's own time line (the event stamp): never before the timeout after the last
+    # beat was published (it can only have been received later). How late is DDS delivery
+    # and load, not the watchdog; the exact timeout is tested on simulated time
+    # (test_sim_time_drives_the_watchdog) and in the core (fake clock).
+    assert ros_node.spin_until(lambda: any(e.to_name == 'FAULT' for e in io.events), 5.0)
+    fault_event = [e for e in io.events if e.to_name == 'FAULT'][0]
+    assert _stamp(fault_event) >= last_beat + 0.3 - 0.002, _stamp(fault_event) - last_beat
     state = io.state()
     assert state.fault == state.FAULT_HEARTBEAT and not state.robot_heartbeat_ok
     refused = io.call('reset')
@@ -262,6 +276,47 @@ def test_sim_time_drives_the_watchdog(launch_node: Any, ros_node: Any) -> None:
     fault = [e for e in io.events if e.to_name == 'FAULT'][0]
     stamp = fault.header.stamp.sec + fault.header.stamp.nanosec * 1e-9
     assert t0 + 0.49 < stamp < t0 + 0.61, (stamp, t0)
+
+
+def test_sim_time_switching_latency_delays_the_trigger(launch_node: Any, ros_node: Any) -> None:
+    """The trigger rises ``switching_latency`` of simulated time after its inputs: never
+    while the clock stands still, however long the wall waits, and at once when it passes."""
+    from builtin_interfaces.msg import Time
+    from rosgraph_msgs.msg import Clock
+
+    clock = ros_node.node.create_publisher(Clock, '/clock', 10)
+    sim = [200.0]
+
+    def tick(seconds: float) -> None:
+        sim[0] = seconds
+        clock.publish(Clock(clock=Time(sec=int(seconds),
+                                       nanosec=int(round((seconds % 1) * 1e9)))))
+
+    latency = 0.2
+    proc = launch_node('casescan_io', 'io_node', params={
+        'use_sim_time': True, 'require_heartbeat': False, 'switching_latency': latency,
+        'debounce': 0.0})
+    proc.wait_for_node('casescan_io', 20.0)
+    io = IoClient(ros_node)
+    assert ros_node.spin_until(lambda: clock.get_subscription_count() > 0, 10.0)
+    assert ros_node.spin_until(lambda: tick(sim[0] + 0.01) or io.connected(0.05), 10.0), \
+        proc.output()
+    assert io.call('arm', data=True).success and io.wait_state('ARMED')
+    # from here the clock stands still at sim[0] until the test moves it
+    for name in ('robot/program_running', 'tracker/tracking', 'robot/scan_active'):
+        io.publish(name, True)
+    assert io.wait_state('ACQUIRING', 5.0)
+    assert ros_node.spin_until(lambda: any(e.to_name == 'ACQUIRING' for e in io.events), 5.0)
+    started = _stamp([e for e in io.events if e.to_name == 'ACQUIRING'][0])
+    assert started <= sim[0] + 1e-6
+    ros_node.spin_for(1.0)            # wall time passes, simulated time stands still
+    assert io.trigger() is False and not io.state().scanner_trigger
+    tick(started + 0.5 * latency)
+    ros_node.spin_for(0.5)
+    assert io.trigger() is False
+    tick(started + latency + 0.01)
+    assert ros_node.spin_until(lambda: io.trigger() is True, 5.0), proc.output()
+    assert proc.stop(signal.SIGTERM) == 0
 
 
 def test_modbus_backend_drives_a_remote_module(launch_node: Any, ros_node: Any) -> None:
