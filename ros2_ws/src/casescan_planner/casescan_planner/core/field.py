@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Tuple
 
 import numpy as np
 
@@ -260,3 +261,279 @@ def max_deflection(radius: float, scanner: ScannerModel, surface: str = 'outer')
         else:
             hi = mid
     return lo
+
+
+# ---------------------------------------------------------------- standoff and faces
+def field_size(scanner: ScannerModel, standoff: float) -> Tuple[float, float]:
+    """Transverse width and vertical height of the field at viewing distance ``standoff``.
+
+    The field is a pyramid with its apex at the scanner TCP, so both sizes scale linearly
+    with the viewing distance from the scanner's values at its own standoff (0.25 m x
+    0.275 m at 0.30 m): ``w(AW) = field_width AW / standoff``, same for the height. The
+    height is the ring pitch of a wall viewed from ``AW`` (paper Eq. 3, 11 at 0.30 m).
+
+    :param scanner: scanner model.
+    :param standoff: viewing distance AW, m, > 0.
+    :returns: ``(width, height)``, m.
+    """
+    k = float(standoff) / scanner.standoff
+    return scanner.field_width * k, scanner.field_height * k
+
+
+def _fan_many(gamma: np.ndarray, radius: float, standoffs: np.ndarray, fan_angle: float,
+              surface: str, rays: int = 33) -> np.ndarray:
+    """:func:`fan_distances` for several standoffs at once.
+
+    :param gamma: ``(G,)`` deflection angles shared by every standoff, or ``(A, G)`` angles
+        per standoff, rad.
+    :param radius: wall radius R, m.
+    :param standoffs: ``(A,)`` viewing distances, m (inner: each below ``radius``).
+    :param fan_angle: alpha, rad.
+    :param surface: ``'outer'`` or ``'inner'``.
+    :param rays: rays across the fan.
+    :returns: ``(A, G, rays)`` distances, m; NaN where a ray misses.
+    """
+    aw = np.asarray(standoffs, dtype=float)[:, None, None]
+    rho = radius + aw if surface == 'outer' else radius - aw
+    view = -1.0 if surface == 'outer' else 1.0
+    g = np.asarray(gamma, dtype=float)
+    g = g[None, :, None] if g.ndim == 1 else g[:, :, None]
+    py = rho * np.tan(g)
+    phi = np.linspace(-0.5 * fan_angle, 0.5 * fan_angle, rays)
+    dx, dy = view * np.cos(phi), np.sin(phi)
+    b = rho * dx + py * dy
+    c = rho * rho + py * py - radius * radius
+    disc = b * b - c
+    sq = np.sqrt(np.maximum(disc, 0.0))
+    if surface == 'outer':
+        s = -b - sq
+        ok = (disc >= 0.0) & (s > 0.0)
+    else:
+        s = -b + sq
+        ok = disc >= 0.0
+    return np.where(ok, s, np.nan)
+
+
+def _band_rows(d: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """Whether every ray of the last axis hits inside ``[lo, hi]`` (with 1e-12 slack)."""
+    return (np.all(np.isfinite(d), axis=-1) & np.all(d >= lo - 1e-12, axis=-1)
+            & np.all(d <= hi + 1e-12, axis=-1))
+
+
+def max_deflection_many(radius: float, scanner: ScannerModel, surface: str,
+                        standoffs: np.ndarray, chunk: int = 64,
+                        grid_step: float = 0.25) -> np.ndarray:
+    """:func:`max_deflection` of one wall radius for many viewing distances (vectorised).
+
+    The same rule, step by step: NaN where even gamma = 0 leaves the band; the upper end is
+    the cap (``GAMMA_CAP_FRACTION * fan_angle``), for the outer wall lowered to the root of
+    Eq. 10 (the leading boundary ray, A_1C_1 = ``standoff_max``, by bisection); the first
+    infeasible angle of a ``grid_step`` grid is refined by bisection to 1e-10 rad. With the
+    default 0.25 deg (five times the scalar function's 0.05 deg: the band test is monotone
+    in gamma over such steps) it agrees with :func:`max_deflection` to 1e-9 rad
+    (``test_core_ring_design``).
+
+    :param radius: wall radius R of the ring, m.
+    :param scanner: scanner model (its band and fan angle; its standoff is ignored).
+    :param surface: ``'outer'`` or ``'inner'``.
+    :param standoffs: ``(A,)`` viewing distances, m.
+    :param chunk: standoffs per vectorised block (memory).
+    :param grid_step: step of the first scan over gamma, deg.
+    :returns: ``(A,)`` gamma_max, rad; NaN where no deflection is feasible (inner: also where
+        the standoff is not below the wall radius).
+    :raises PlanningError: on an unknown surface.
+    """
+    if surface not in ('outer', 'inner'):
+        raise PlanningError(f"surface must be 'outer' or 'inner', got {surface!r}")
+    aw_all = np.atleast_1d(np.asarray(standoffs, dtype=float))
+    out = np.full(aw_all.shape, np.nan)
+    lo_b, hi_b = scanner.standoff_min, scanner.standoff_max
+    alpha = scanner.fan_angle
+    cap = GAMMA_CAP_FRACTION * alpha
+    step = math.radians(grid_step)
+    base = np.arange(step, cap, step)
+    for start in range(0, aw_all.size, chunk):
+        aw = aw_all[start:start + chunk]
+        valid = np.isfinite(aw) & (aw > 0.0)
+        if surface == 'inner':
+            valid &= aw < radius
+        res = np.full(aw.shape, np.nan)
+        if not valid.any():
+            out[start:start + chunk] = res
+            continue
+        idx = np.flatnonzero(valid)
+        a = aw[idx]
+        ok0 = _band_rows(_fan_many(np.zeros(1), radius, a, alpha, surface)[:, 0], lo_b, hi_b)
+        idx, a = idx[ok0], a[ok0]
+        if idx.size == 0:
+            out[start:start + chunk] = res
+            continue
+        upper = np.full(a.shape, cap)
+        if surface == 'outer':
+            # Eq. 10: the leading boundary ray A_1C_1 reaches standoff_max (A_1C_1 grows
+            # with gamma); NaN (a miss) counts as beyond the band.
+            def lead(g: np.ndarray, aa: np.ndarray) -> np.ndarray:
+                oa = (radius + aa) / np.cos(g)
+                cos_a = np.cos(0.5 * alpha + g)
+                disc = oa * oa * cos_a * cos_a - oa * oa + radius * radius
+                with np.errstate(invalid='ignore'):
+                    d = oa * cos_a - np.sqrt(disc)
+                return np.where((disc >= 0.0) & (cos_a > 0.0), d, 9.0 * hi_b) - hi_b
+
+            over = lead(np.full(a.shape, cap), a) >= 0.0
+            glo, ghi = np.zeros(a.shape), np.full(a.shape, cap)
+            for _ in range(48):
+                mid = 0.5 * (glo + ghi)
+                bad = lead(mid, a) >= 0.0
+                ghi = np.where(bad, mid, ghi)
+                glo = np.where(bad, glo, mid)
+            upper = np.where(over, 0.5 * (glo + ghi), cap)
+        grid = base
+        d = _fan_many(grid, radius, a, alpha, surface)                 # (A, G, rays)
+        good = _band_rows(d, lo_b, hi_b)                              # (A, G)
+        inside = grid[None, :] < upper[:, None]
+        bad = ~good & inside
+        first = np.where(bad.any(axis=1), np.argmax(bad, axis=1), -1)
+        # the upper end itself is the last point of the scan
+        at_upper = _band_rows(_fan_many(upper[:, None], radius, a, alpha, surface)[:, 0],
+                              lo_b, hi_b)
+        g_res = upper.copy()
+        need = (first >= 0) | ~at_upper
+        if need.any():
+            k = first[need]
+            below = np.where(inside[need], grid[None, :], -np.inf).max(axis=1)
+            lo = np.where(k > 0, grid[np.maximum(k - 1, 0)],
+                          np.where(k == 0, 0.0, np.maximum(below, 0.0)))
+            hi = np.where(k >= 0, grid[np.maximum(k, 0)], upper[need])
+            an = a[need]
+            while np.any(hi - lo > 1e-10):
+                mid = 0.5 * (lo + hi)
+                feas = _band_rows(_fan_many(mid[:, None], radius, an, alpha, surface)[:, 0],
+                                  lo_b, hi_b)
+                lo = np.where(feas, mid, lo)
+                hi = np.where(feas, hi, mid)
+            g_res[need] = lo
+        res[idx] = g_res
+        out[start:start + chunk] = res
+    return out
+
+
+@dataclass(frozen=True)
+class FaceFootprint:
+    """Where the field of a face ring lies on the face plane (meridian section).
+
+    Offsets are radial, on the face, from the foot point of the central ray; positive
+    away from the axis. Every ray of the vertical sector hits the plane inside the band.
+
+    :param y_lo: inner end of the footprint used for coverage, m.
+    :param y_hi: outer end, m.
+    :param half_width: smallest transverse half width of the footprint, m (the transverse
+        field at the shortest ray of the sector).
+    :param depth: perpendicular distance from the scanner to the face plane, m.
+    :param offset: radial offset of the scanner from the foot point, m (``-AW sin(tilt)``).
+    """
+
+    y_lo: float
+    y_hi: float
+    half_width: float
+    depth: float
+    offset: float
+
+
+def face_footprint(scanner: ScannerModel, standoff: float, tilt: float,
+                   margin: float = 0.0, rays: int = 41) -> 'FaceFootprint | None':
+    """Footprint of the field on a radial face viewed from ``standoff`` with a tilt.
+
+    Meridian plane, face on the line ``z = 0`` with the scanner on its open side; the view
+    direction leans by ``tilt`` from the face normal (``tilt > 0``: the view points away
+    from the axis, the scanner sits nearer the axis than the foot point). A ray of the
+    vertical sector at angle ``a`` from the view hits the face at the radial offset
+    ``AW (cos(tilt) tan(tilt + a) - sin(tilt))`` after ``AW cos(tilt) / cos(tilt + a)``.
+    The coverage footprint is the span of the rays within the field height of the ring
+    pitch (``field_size``: half angle ``atan(h / (2 AW))``), shrunk by ``margin`` of its
+    length at both ends; the pose is usable only when every ray of the whole sector
+    (``sector_angle``) is inside the band (length in ``[standoff_min, standoff_max]``,
+    depth along the view at least ``standoff_min``).
+
+    :param scanner: scanner model.
+    :param standoff: viewing distance AW along the view to the foot point, m.
+    :param tilt: view tilt from the face normal, rad, ``|tilt| < 80 deg``.
+    :param margin: fraction of the footprint length given up at each end, in [0, 0.45].
+    :param rays: rays across the sector.
+    :returns: the footprint, or None when a ray leaves the band or grazes the face.
+    """
+    aw, psi = float(standoff), float(tilt)
+    half_h = math.atan(0.5 * field_size(scanner, aw)[1] / aw)
+    a = np.linspace(-0.5 * scanner.sector_angle, 0.5 * scanner.sector_angle, rays)
+    c = np.cos(psi + a)
+    if np.any(c <= 1e-6):
+        return None
+    t = aw * math.cos(psi) / c
+    depth_along = t * np.cos(a)
+    if np.any(t < scanner.standoff_min - 1e-12) or np.any(t > scanner.standoff_max + 1e-12) \
+            or np.any(depth_along < scanner.standoff_min - 1e-12):
+        return None
+
+    def y(angle: float) -> float:
+        return aw * (math.cos(psi) * math.tan(psi + angle) - math.sin(psi))
+
+    y0, y1 = y(-half_h), y(half_h)
+    span = y1 - y0
+    y0, y1 = y0 + margin * span, y1 - margin * span
+    # the transverse fan at the shortest ray of the used part of the sector
+    t_used = aw * math.cos(psi) / np.cos(psi + np.linspace(-half_h, half_h, rays))
+    half_w = float(t_used.min()) * 0.5 * scanner.field_width / scanner.standoff
+    return FaceFootprint(y_lo=float(y0), y_hi=float(y1), half_width=half_w,
+                         depth=aw * math.cos(psi), offset=-aw * math.sin(psi))
+
+
+def face_deflection(r_in: float, r_out: float, foot_radius: float, footprint: FaceFootprint,
+                    path_radius: float, cap: float) -> float:
+    """Largest deflection angle of a face ring that keeps the annulus covered.
+
+    On a flat face every ray of the field keeps its length along a side, so the band does
+    not limit the deflection; the field's coverage of the annulus does. Along a side of the
+    ring's polygon (tangent at the side's middle, azimuth 0) the footprint moves rigidly
+    along the tangent and covers, in the side's frame, the radial strip ``[foot + y_lo,
+    foot + y_hi]`` (``foot`` = foot radius of the central ray) over the side's length plus
+    the footprint's half width at each end. The side serves the annulus wedge
+    ``|phi| <= pi / n``; a point at radius ``r`` and azimuth ``phi`` lies at ``r cos(phi)``
+    across and ``r sin(phi)`` along the side. So the wedge is covered when
+
+    * ``r_out <= foot + y_hi`` (the outer edge at the side's middle),
+    * ``r_in cos(pi / n) >= foot + y_lo`` (the inner edge at the side's ends, the wedge
+      boundary: the binding condition),
+    * ``r_out sin(pi / n) <= path_radius tan(pi / n) + half_width`` (the outer edge at the
+      wedge boundary still within the swept length).
+
+    The bound is ``2 x`` for the largest ``x = pi / n`` meeting all three, capped at
+    ``cap``; ``test_core_ring_design`` checks it against a ray cast of the ring's poses.
+
+    :param r_in: inner radius of the annulus, m.
+    :param r_out: outer radius, m.
+    :param foot_radius: radius of the central ray's foot point on the face, m.
+    :param footprint: the footprint (:func:`face_footprint`).
+    :param path_radius: radius of the scanner's offset circle (the polygon's inscribed
+        circle), m.
+    :param cap: largest deflection allowed, rad.
+    :returns: gamma_max, rad; NaN when the footprint cannot cover the annulus.
+    """
+    lo, hi = foot_radius + footprint.y_lo, foot_radius + footprint.y_hi
+    if r_out > hi + 1e-12 or r_in <= 0.0 or lo >= r_in:
+        return math.nan
+    x1 = math.acos(max(-1.0, lo / r_in)) if lo > 0.0 else 0.5 * math.pi
+    x_max = min(x1, 0.5 * cap, math.pi / 3.0)
+
+    def ok(x: float) -> bool:
+        return r_out * math.sin(x) <= path_radius * math.tan(x) + footprint.half_width + 1e-12
+
+    if not ok(x_max):
+        lo_x, hi_x = 0.0, x_max
+        while hi_x - lo_x > 1e-12:
+            mid = 0.5 * (lo_x + hi_x)
+            if ok(mid):
+                lo_x = mid
+            else:
+                hi_x = mid
+        x_max = lo_x
+    return 2.0 * x_max if x_max > 0.0 else math.nan

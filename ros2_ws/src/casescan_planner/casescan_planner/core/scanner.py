@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Tuple
 
 from casescan_planner.errors import ScannerError
 
@@ -86,3 +87,30 @@ def paper_scanner() -> ScannerModel:
         sector 50 deg, 0.03 mm accuracy, 480,000 points/s.
     """
     return ScannerModel()
+
+
+@dataclass(frozen=True)
+class ScannerBody:
+    """The scanner's housing as a box behind its TCP, scanner optical frame, m.
+
+    The box spans ``x`` in ``[-size[0] / 2, size[0] / 2]`` (direction of travel), ``y`` in
+    ``[-size[1] / 2, size[1] / 2]`` and ``z`` in ``[-size[2], 0]`` (behind the TCP, the
+    fan's apex, away from the surface). The simulator's collision model of the scanner
+    (``casescan_scanner_sim.core.robot_model.SCANNER_BODY_SIZE``) is this size.
+
+    :param size: ``(x, y, z)`` extents, m [0.30, 0.15, 0.10].
+    :raises ScannerError: on a non-positive or non-finite size.
+    """
+
+    size: Tuple[float, float, float] = (0.30, 0.15, 0.10)
+
+    def __post_init__(self) -> None:
+        """Validate the size."""
+        if len(self.size) != 3 or not all(isinstance(v, (int, float)) and math.isfinite(v)
+                                           and 0.0 < v <= 5.0 for v in self.size):
+            raise ScannerError(f'scanner body size must be three lengths in (0, 5] m, got '
+                               f'{self.size!r}')
+
+
+#: The scanner housing of the paper's set-up (MetraSCAN-class head on its bracket).
+SCANNER_BODY = ScannerBody()

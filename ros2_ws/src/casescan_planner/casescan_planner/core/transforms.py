@@ -457,3 +457,31 @@ def quat_angle_between(a: ArrayLike, b: ArrayLike) -> np.ndarray:
     rel = quat_multiply(quat_conjugate(ua), ub)
     # atan2 form: accurate also for tiny angles (arccos of ~1 loses half the digits).
     return 2.0 * np.arctan2(np.linalg.norm(rel[..., :3], axis=-1), np.abs(rel[..., 3]))
+
+
+def quat_slerp(a: ArrayLike, b: ArrayLike, s: ArrayLike) -> np.ndarray:
+    """Spherical linear interpolation between two orientations, shortest arc.
+
+    :param a: start quaternion (x, y, z, w), ``(4,)``.
+    :param b: end quaternion, ``(4,)``.
+    :param s: path parameters in [0, 1], ``(K,)`` (or a scalar).
+    :returns: ``(K, 4)`` unit quaternions (``(4,)`` for a scalar ``s``).
+    :raises TransformError: on a wrong shape or a zero quaternion.
+    """
+    qa = normalize_quat(a)
+    qb = normalize_quat(b)
+    if qa.shape != (4,) or qb.shape != (4,):
+        raise TransformError(f'quat_slerp needs two (4,) quaternions, got {qa.shape}, '
+                             f'{qb.shape}')
+    d = float(np.dot(qa, qb))
+    if d < 0.0:
+        qb, d = -qb, -d
+    ss = np.asarray(s, dtype=float)
+    t = np.atleast_1d(ss)[:, None]
+    if d > 1.0 - 1e-12:
+        out = qa + t * (qb - qa)
+    else:
+        theta = math.acos(min(1.0, d))
+        out = (np.sin((1.0 - t) * theta) * qa + np.sin(t * theta) * qb) / math.sin(theta)
+    out = out / np.linalg.norm(out, axis=1, keepdims=True)
+    return out[0] if ss.ndim == 0 else out
