@@ -5,21 +5,22 @@ scanner x-z plane, angle in ``[-alpha/2, alpha/2]`` from z) and the vertical sec
 the y-z plane, ``[-theta/2, theta/2]``). For every linear scan move the rays are cast from the
 move's start, middle and end with the move's (fixed) orientation and intersected with the
 nominal cone of the ring's wall (extended beyond the rims, so rings overhanging a rim are
-judged on the continued wall). Every ray must hit within ``[standoff_min, standoff_max]``.
+judged on the continued wall): for rings of a wall profile the cone, cylinder or face plane
+of the ring's own segment. Every ray must hit within ``[standoff_min, standoff_max]``.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Tuple
 
 import numpy as np
 
 from casescan_planner.core import transforms as tf
-from casescan_planner.core.kinds import SCAN, SURFACES
+from casescan_planner.core.kinds import SCAN
 
 if TYPE_CHECKING:  # pragma: no cover
-    from casescan_planner.core.plan import ScanPlan
+    from casescan_planner.core.plan import Ring, ScanPlan
 
 
 def ray_cone_distance(origins: np.ndarray, directions: np.ndarray, r0: float,
@@ -89,6 +90,39 @@ class BandReport:
     message: str
 
 
+def plane_distance(origins: np.ndarray, directions: np.ndarray, z: float) -> np.ndarray:
+    """Distance along rays to the plane ``z = const`` (hits with s > 0).
+
+    :param origins: ``(N, 3)`` ray origins, m.
+    :param directions: ``(N, 3)`` unit directions.
+    :param z: height of the plane, m.
+    :returns: ``(N,)`` distances, m; NaN where a ray runs parallel or away.
+    """
+    p = np.asarray(origins, dtype=float)
+    d = np.asarray(directions, dtype=float)
+    with np.errstate(divide='ignore', invalid='ignore'):
+        s = (z - p[:, 2]) / d[:, 2]
+    return np.where(np.isfinite(s) & (s > 1e-12), s, np.nan)
+
+
+def _ring_surface(plan: 'ScanPlan', ring: 'Ring') -> Tuple[str, float, float]:
+    """The surface a ring is checked against: ``('cone', r0, slope)`` or ``('plane', z, 0)``.
+
+    Rings of a wall profile (``ring.segment >= 0``) are checked against their own segment,
+    extended beyond its ends (the cone or cylinder of the segment, or the plane of a face);
+    the paper's rings against the casing's single cone.
+    """
+    if ring.segment >= 0:
+        seg = plan.casing.profile.segments[ring.segment]
+        if seg.kind == 'face':
+            return 'plane', float(seg.start[1]), 0.0
+        (r0, z0), beta = seg.bottom, seg.beta
+        slope = math.tan(beta)
+        return 'cone', r0 - z0 * slope, slope
+    cone = plan.casing.cone
+    return 'cone', float(cone.surface_radius(ring.surface, 0.0)), math.tan(cone.cone_angle)
+
+
 def scan_move_distances(plan: 'ScanPlan', samples: int = 3, rays: int = 9) -> np.ndarray:
     """Laser ray lengths of every scan move of a plan.
 
@@ -98,7 +132,6 @@ def scan_move_distances(plan: 'ScanPlan', samples: int = 3, rays: int = 9) -> np
     :returns: ``(M, samples, 2 rays)`` distances, m (NaN = miss) for the M scan moves in
         pose order (move into pose ``i`` for every SCAN pose ``i``).
     """
-    cone = plan.casing.cone
     idx = np.flatnonzero(plan.kinds == SCAN)
     idx = idx[idx > 0]
     if idx.size == 0:
@@ -110,17 +143,17 @@ def scan_move_distances(plan: 'ScanPlan', samples: int = 3, rays: int = 9) -> np
     pts = p0[:, None, :] + w[None, :, None] * (p1 - p0)[:, None, :]       # (M, S, 3)
     dirs_local = field_rays(plan.scanner.fan_angle, plan.scanner.sector_angle, rays)
     dirs = np.einsum('mij,rj->mri', R, dirs_local)                         # (M, R, 3)
-    surf = [plan.rings[int(k)].surface for k in plan.ring_index[idx]]
-    slope = math.tan(cone.cone_angle)
+    ring_of = np.asarray(plan.ring_index)[idx]
     out = np.empty((idx.size, samples, dirs_local.shape[0]))
-    for surface in SURFACES:
-        sel = np.array([s == surface for s in surf])
-        if not np.any(sel):
-            continue
-        r0 = float(cone.surface_radius(surface, 0.0))
+    for k in np.unique(ring_of):
+        sel = ring_of == k
+        kind, a, b = _ring_surface(plan, plan.rings[int(k)])
         o = np.repeat(pts[sel][:, :, None, :], dirs_local.shape[0], axis=2)
         d = np.repeat(dirs[sel][:, None, :, :], samples, axis=1)
-        dist = ray_cone_distance(o.reshape(-1, 3), d.reshape(-1, 3), r0, slope)
+        if kind == 'plane':
+            dist = plane_distance(o.reshape(-1, 3), d.reshape(-1, 3), a)
+        else:
+            dist = ray_cone_distance(o.reshape(-1, 3), d.reshape(-1, 3), a, b)
         out[sel] = dist.reshape(o.shape[:3])
     return out
 
@@ -160,22 +193,21 @@ def check_band(plan: 'ScanPlan', samples: int = 3, rays: int = 9) -> BandReport:
 
 
 def standoff_along_z(plan: 'ScanPlan', pose_indices: np.ndarray) -> np.ndarray:
-    """Distance from each pose along its z axis to the nominal wall of its ring, m.
+    """Distance from each pose along its z axis to the nominal surface of its ring, m.
 
     :param plan: the plan.
     :param pose_indices: ``(K,)`` pose indices.
     :returns: ``(K,)`` distances, m (NaN = miss).
     """
-    cone = plan.casing.cone
     idx = np.asarray(pose_indices, dtype=int)
     R = tf.matrix_from_quat(plan.quaternions[idx])
     out = np.empty(idx.size)
-    for surface in SURFACES:
-        sel = np.array([plan.rings[int(plan.ring_index[i])].surface == surface for i in idx],
-                       dtype=bool)
-        if not np.any(sel):
-            continue
-        out[sel] = ray_cone_distance(plan.positions[idx[sel]], R[sel][:, :, 2],
-                                     float(cone.surface_radius(surface, 0.0)),
-                                     math.tan(cone.cone_angle))
+    ring_of = np.asarray(plan.ring_index)[idx]
+    for k in np.unique(ring_of):
+        sel = ring_of == k
+        kind, a, b = _ring_surface(plan, plan.rings[int(k)])
+        if kind == 'plane':
+            out[sel] = plane_distance(plan.positions[idx[sel]], R[sel][:, :, 2], a)
+        else:
+            out[sel] = ray_cone_distance(plan.positions[idx[sel]], R[sel][:, :, 2], a, b)
     return out

@@ -37,8 +37,9 @@ from casescan_planner.core.scanner import SCANNER_BODY, ScannerBody
 
 #: Default distance the scanner body keeps from the part and the support, m.
 BODY_CLEARANCE = 0.02
-#: The support (fixture) keep-out reaches this far beyond the base's outer radius, m.
-SUPPORT_MARGIN = 0.05
+#: The support (fixture) keep-out reaches this far beyond the base's outer radius, m (the
+#: body keeps ``clearance`` from it as well).
+SUPPORT_MARGIN = 0.0
 #: Depth of the support keep-out below the base plane, m.
 SUPPORT_DEPTH = 2.0
 #: Pose spacing along a move for the clearance check, m.
@@ -129,6 +130,12 @@ class Meridian:
         self._owner = np.concatenate(owner)
         self._edge = np.concatenate(edge)
         self._samples = body_samples(body)
+        # a coarse set first: a pose whose coarse samples keep clearance + the coarse set's
+        # covering radius is clear, one with a coarse sample inside the clearance is not
+        self._coarse = body_samples(body, 0.05, 0.1)
+        dense = body_samples(body, 0.005, 1.0)
+        d2 = ((dense[:, None, :] - self._coarse[None, :, :]) ** 2).sum(axis=2)
+        self._coarse_reach = float(np.sqrt(d2.min(axis=1)).max()) + 0.005 / math.sqrt(2.0)
         sx, sy, sz = body.size
         self._centre = np.array([0.0, 0.0, -sz / 2.0])
         self._radius = 0.5 * math.sqrt(sx * sx + sy * sy + sz * sz)
@@ -185,8 +192,16 @@ class Meridian:
         centre = P + R @ self._centre
         ok = self.point_clearance(centre) >= self._radius + self.clearance
         todo = np.flatnonzero(~ok)
-        for start in range(0, todo.size, 16):
-            idx = todo[start:start + 16]
+        fine: List[int] = []
+        for start in range(0, todo.size, 64):
+            idx = todo[start:start + 64]
+            pts = P[idx, None, :] + np.einsum('kij,mj->kmi', R[idx], self._coarse)
+            c = self.point_clearance(pts.reshape(-1, 3)).reshape(len(idx), -1).min(axis=1)
+            ok[idx] = c >= self.clearance + self._coarse_reach
+            fine += [int(i) for i, ci in zip(idx, c)
+                     if self.clearance <= ci < self.clearance + self._coarse_reach]
+        for start in range(0, len(fine), 16):
+            idx = np.asarray(fine[start:start + 16], dtype=int)
             pts = P[idx, None, :] + np.einsum('kij,mj->kmi', R[idx], self._samples)
             c = self.point_clearance(pts.reshape(-1, 3)).reshape(len(idx), -1)
             ok[idx] = c.min(axis=1) >= self.clearance
@@ -271,19 +286,6 @@ class Meridian:
         return (t >= dist - tol) | ((edge == segment) & (np.abs(t - dist) <= 1e-4))
 
 
-def dedupe_chain(points: List[np.ndarray]) -> List[np.ndarray]:
-    """Drop consecutive repeated waypoints (closer than 1e-9 m).
-
-    :param points: waypoints.
-    :returns: the chain without repeats.
-    """
-    out: List[np.ndarray] = []
-    for p in points:
-        if not out or float(np.linalg.norm(np.asarray(p) - out[-1])) > 1e-9:
-            out.append(np.asarray(p, dtype=float))
-    return out
-
-
 def in_bore(profile: WallProfile, point: Sequence[float]) -> Optional[bool]:
     """Whether a meridian point lies in the bore (nearer the axis than the wall section).
 
@@ -295,3 +297,96 @@ def in_bore(profile: WallProfile, point: Sequence[float]) -> Optional[bool]:
     if z < profile.z_min or z > profile.z_max:
         return None
     return bool(r < float(profile.inner_radius(np.array([z]))[0]))
+
+
+@dataclass(frozen=True)
+class Waypoint:
+    """One pose of a transit between rings.
+
+    :param position: ``(3,)`` TCP position, m.
+    :param quat: ``(4,)`` orientation (x, y, z, w).
+    :param kind: ``'retreat'`` (leaving a ring, its orientation) or ``'approach'``
+        (toward the next, its orientation).
+    """
+
+    position: np.ndarray
+    quat: np.ndarray
+    kind: str
+
+
+def transit(meridian: Meridian, pa: np.ndarray, qa: np.ndarray, back_a: np.ndarray,
+            pb: np.ndarray, qb: np.ndarray, back_b: np.ndarray, top: float,
+            outside_radius: float) -> Optional[List[Waypoint]]:
+    """A collision-free way from the end pose of one ring to the start pose of the next.
+
+    Both poses lie in the meridian plane at azimuth 0 (every ring starts and ends at its
+    tangent point on the ``+x`` axis), so the way is planned in that plane. Candidates, the
+    first whose every move keeps the body clear (:meth:`Meridian.move_clear`) is taken:
+
+    1. the direct move ``A -> B`` (returned as ``[]``: the caller's rise);
+    2. back off ``A`` to ``back_a``, across to ``back_b``, in to ``B``;
+    3. over the top: ``back_a``, up to ``z = top``, across at ``top`` above ``back_b``,
+       down to ``back_b``, in to ``B`` (the paper's transfer from the outer to the inner
+       wall over the rim);
+    4. around the outside: ``back_a``, out to ``r = outside_radius``, along it to the
+       height of ``back_b``, in to ``back_b`` and ``B``;
+    5. around the outside and over the top.
+
+    :param meridian: obstacles and body.
+    :param pa: ``(3,)`` end position of the ring left, m.
+    :param qa: its orientation.
+    :param back_a: where it backs off to, ``(3,)``.
+    :param pb: start position of the next ring.
+    :param qb: its orientation.
+    :param back_b: where that ring is approached from.
+    :param top: height of the transfers over the part, m.
+    :param outside_radius: radius of the way around the outside, m.
+    :returns: the waypoints between ``A`` and ``B`` (``B`` itself not included; ``[]`` for
+        the direct move), or None when no candidate is clear.
+    """
+    pa, pb = np.asarray(pa, dtype=float), np.asarray(pb, dtype=float)
+    ba, bb = np.asarray(back_a, dtype=float), np.asarray(back_b, dtype=float)
+
+    def at(p: np.ndarray, r: Optional[float] = None, z: Optional[float] = None) -> np.ndarray:
+        out = p.copy()
+        if r is not None:
+            rr = math.hypot(p[0], p[1])
+            if rr > 1e-12:
+                out[:2] = p[:2] * (r / rr)
+            else:
+                out[:2] = (r, 0.0)
+        if z is not None:
+            out[2] = z
+        return out
+
+    up_a = at(ba, z=max(top, float(ba[2])))
+    up_b = at(bb, z=max(top, float(bb[2])))
+    out_a = at(ba, r=max(outside_radius, math.hypot(ba[0], ba[1])))
+    out_b = at(bb, r=max(outside_radius, math.hypot(bb[0], bb[1])))
+    cands: List[List[Tuple[np.ndarray, str]]] = [
+        [],
+        [(ba, 'retreat'), (bb, 'approach')],
+        [(ba, 'retreat'), (up_a, 'retreat'), (up_b, 'approach'), (bb, 'approach')],
+        [(ba, 'retreat'), (out_a, 'retreat'), (at(out_a, z=float(out_b[2])), 'approach'),
+         (out_b, 'approach'), (bb, 'approach')],
+        [(ba, 'retreat'), (out_a, 'retreat'), (at(out_a, z=max(top, float(out_a[2]))),
+                                               'retreat'),
+         (at(out_b, z=max(top, float(out_b[2]))), 'approach'), (out_b, 'approach'),
+         (bb, 'approach')],
+    ]
+    for cand in cands:
+        pts: List[Tuple[np.ndarray, str]] = []
+        for p, kind in cand:
+            if pts and float(np.linalg.norm(p - pts[-1][0])) <= 1e-9:
+                continue
+            if not pts and float(np.linalg.norm(p - pa)) <= 1e-9:
+                continue
+            pts.append((p, kind))
+        if pts and float(np.linalg.norm(pts[-1][0] - pb)) <= 1e-9:
+            pts = pts[:-1]
+        way = [Waypoint(p, qa if kind == 'retreat' else qb, kind) for p, kind in pts]
+        chain_p = [pa] + [w.position for w in way] + [pb]
+        chain_q = [qa] + [w.quat for w in way] + [qb]
+        if meridian.path_clear(chain_p, chain_q):
+            return way
+    return None

@@ -35,23 +35,30 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING, Any, List, Optional, Sequence, Tuple, Union
+from typing import TYPE_CHECKING, Any, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
 from casescan_planner.core import transforms as tf
 from casescan_planner.core.casing import ConeCasing, MeshCasing
 from casescan_planner.core.cell import CellIdentity
-from casescan_planner.core.kinds import (ADJUST, APPROACH, RETREAT, RISE, SCAN, SURFACE_CHOICES,
-                                         SURFACES)
+from casescan_planner.core.meridian import Meridian, in_bore, transit
+from casescan_planner.core.profile import WallProfile
+from casescan_planner.core.ring_design import (DesignSettings, LeftOut, RingDesign,
+                                               design_rings)
+from casescan_planner.core.kinds import (ADJUST, APPROACH, PLAN_SURFACE_CHOICES, RETREAT, RISE,
+                                         SCAN, planned_surfaces)
 from casescan_planner.core.methods import get_method, make_cell_check, method_names
 from casescan_planner.core.methods import method_options as method_options_of
 from casescan_planner.core.rings import RingLayout, ceil_count, ring_layout
 from casescan_planner.core.scanner import ScannerModel
-from casescan_planner.errors import PlanningError
+from casescan_planner.errors import PlannerError, PlanningError
 
 if TYPE_CHECKING:  # pragma: no cover
     from casescan_planner.core.cell_check import CellCheck
+
+#: Values of ``PlanOptions.ring_standoff``.
+RING_STANDOFF_CHOICES = ('optimal', 'fixed')
 
 #: The paper's deflection angles (deg) of Tables 3 (before compensation) and 4 (after).
 PAPER_GAMMAS_DEG = {3: (5.8, 6.2, 6.7), 4: (5.5, 6.0, 6.5)}
@@ -71,7 +78,8 @@ class PlanOptions:
         or a single angle for every ring.
     :param deflection_margin: method ``'model'``: subtracted from the Eq. 10 gamma_max, rad.
     :param compensate_overlap: apply Eq. 16-17.
-    :param surfaces: ``'outer'``, ``'inner'`` or ``'both'``.
+    :param surfaces: ``'outer'``, ``'inner'``, ``'both'`` (walls), ``'faces'`` (the radial
+        faces: flanges, steps, end rims) or ``'all'`` (both walls and the faces).
     :param speed: linear scanning speed v, m/s.
     :param adjust_time: duration of one posture adjustment t, s.
     :param approach_distance: approach / retreat distance behind the first / last pose along
@@ -81,6 +89,22 @@ class PlanOptions:
         from the casing axis, m (room for the scanner body and the arm).
     :param check_band: verify in 3D that every laser ray of every scan move hits the wall
         inside the standoff band (:func:`casescan_planner.core.check.check_band`).
+    :param ring_standoff: methods ``'model'`` and ``'optimized'``: ``'optimal'`` (each
+        ring's standoff and the ring pitch of each section chosen for the shortest Eq. 18
+        time, :mod:`.ring_design`) or ``'fixed'`` (the scanner's standoff and Eq. 11 rings,
+        the paper's model; single-cone casings without faces keep the paper's layout).
+    :param standoff_range: ``(lo, hi)`` standoffs the ring design may use, m; 0 = derived
+        from the scanner (:func:`.ring_design.standoff_limits`).
+    :param ring_overlap: fraction of the field height that neighbouring rings of a section
+        share (and face footprints give up at each end), ``[0, 0.5)``.
+    :param min_point_density: the ring design keeps the mean point density on the surface
+        at least this, points per m^2, from the scanner's ``point_rate`` (0 = no limit).
+        2.3e6 is where the inner wall of the paper casing reached 99.99 % in the full
+        simulation at 60,000 points/s (``docs/coverage_study.md``, standoff 0.27 m).
+    :param max_postures: refuse a plan that needs more posture adjustments than this,
+        naming the sections that need them (0 = no limit).
+    :param body_clearance: distance the scanner body keeps from the part and its support in
+        the ring design and the transits, m.
     """
 
     method: str = 'paper'
@@ -94,6 +118,12 @@ class PlanOptions:
     transfer_clearance: float = 0.25
     min_inner_path_radius: float = 0.05
     check_band: bool = True
+    ring_standoff: str = 'optimal'
+    standoff_range: Tuple[float, float] = (0.0, 0.0)
+    ring_overlap: float = 0.1
+    min_point_density: float = 2.3e6
+    max_postures: int = 0
+    body_clearance: float = 0.02
 
     def validate(self) -> None:
         """Check the options.
@@ -102,13 +132,27 @@ class PlanOptions:
         """
         if self.method not in method_names():
             get_method(self.method)             # raises, listing the registered methods
-        if self.surfaces not in SURFACE_CHOICES:
-            raise PlanningError(f'plan.surfaces must be one of {SURFACE_CHOICES}, got '
+        if self.surfaces not in PLAN_SURFACE_CHOICES:
+            raise PlanningError(f'plan.surfaces must be one of {PLAN_SURFACE_CHOICES}, got '
                                 f'{self.surfaces!r}')
+        if self.ring_standoff not in RING_STANDOFF_CHOICES:
+            raise PlanningError(f'plan.ring_standoff must be one of {RING_STANDOFF_CHOICES}, '
+                                f'got {self.ring_standoff!r}')
+        rng = tuple(self.standoff_range)
+        if len(rng) != 2 or not all(isinstance(v, (int, float)) and math.isfinite(v)
+                                    and 0.0 <= v <= 5.0 for v in rng):
+            raise PlanningError('plan.standoff_range must be two standoffs in [0, 5] m (0 = '
+                                f'derived from the scanner), got {self.standoff_range!r}')
+        if isinstance(self.max_postures, bool) or not isinstance(self.max_postures, int) \
+                or not 0 <= self.max_postures <= 1_000_000:
+            raise PlanningError('plan.max_postures must be an integer in [0, 1000000] (0 = no '
+                                f'limit), got {self.max_postures!r}')
         for name, lo, hi in (('speed', 1e-4, 2.0), ('adjust_time', 0.0, 60.0),
                              ('deflection_margin', 0.0, math.radians(30.0)),
                              ('approach_distance', 0.0, 2.0), ('transfer_clearance', 0.0, 5.0),
-                             ('min_inner_path_radius', 0.0, 5.0)):
+                             ('min_inner_path_radius', 0.0, 5.0),
+                             ('ring_overlap', 0.0, 0.49), ('min_point_density', 0.0, 1e12),
+                             ('body_clearance', 0.0, 0.5)):
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise PlanningError(f'{name} must be a finite number, got {value!r}')
@@ -163,6 +207,9 @@ class Ring:
     :param scan_length_eq2: the paper's Eq. 2, ``n (R_i +/- AW) tan(gamma)``, m.
     :param standoff: viewing distance AW of this ring along the wall normal, m (rings of
         one plan may differ; 0: not known, e.g. a hand-made plan message).
+    :param segment: index of the profile segment the ring scans (``casing.profile``); -1:
+        the casing's single cone (the paper's rings).
+    :param section: name of the section it belongs to ('' for the paper's rings).
     """
 
     index: int
@@ -181,6 +228,16 @@ class Ring:
     gamma_max: float = 0.0
     scan_length_eq2: float = 0.0
     standoff: float = 0.0
+    segment: int = -1
+    section: str = ''
+
+    @property
+    def view(self) -> Tuple[float, float]:
+        """Viewing direction ``(d_r, d_z)`` in the meridian plane of the ring's start pose."""
+        if self.standoff <= 0.0:
+            return (math.nan, math.nan)
+        return ((self.radius - self.path_radius) / self.standoff,
+                (self.height - self.scanner_height) / self.standoff)
 
 
 @dataclass
@@ -216,6 +273,8 @@ class ScanPlan:
     :param cell: identity of the cell the plan was made and verified for
         (:class:`~casescan_planner.core.cell.CellIdentity`); None for a plan not made for a
         cell (methods ``paper``, ``model``), which runs in any cell.
+    :param left_out: the surfaces the plan leaves out, one line each with the section, the
+        extent and the reason (:class:`~.ring_design.LeftOut`).
     """
 
     positions: np.ndarray
@@ -241,6 +300,7 @@ class ScanPlan:
     notes: Tuple[str, ...] = field(default_factory=tuple)
     frame_id: str = ''
     cell: Optional[CellIdentity] = None
+    left_out: Tuple[str, ...] = field(default_factory=tuple)
 
     def __len__(self) -> int:
         """Return the number of poses."""
@@ -283,16 +343,31 @@ def _cone_of(casing: Casing) -> ConeCasing:
 class RingSpec:
     """A ring to build: wall, heights and radii before the deflection angle is chosen.
 
-    :param surface: ``'outer'`` or ``'inner'``.
-    :param height: wall line height, m.
-    :param radius: wall radius at that height, m.
+    The paper's rings (:func:`ring_specs`) give only the first four fields: they look along
+    the normal of the casing's single cone. Rings of a wall profile
+    (:func:`section_ring_specs`) carry their own geometry.
+
+    :param surface: ``'outer'``, ``'inner'`` or ``'face'``.
+    :param height: height of the field centre on the surface, m.
+    :param radius: radius of the field centre, m.
     :param rise: Eq. 12 rise into the ring (0 for the first of a surface), m.
+    :param standoff: viewing distance AW, m (0: the scanner's).
+    :param view: viewing direction ``(d_r, d_z)`` in the meridian plane (None: along the
+        normal of the casing's cone, the paper's rings).
+    :param segment: profile segment index (-1: the casing's single cone).
+    :param section: section name.
+    :param gamma_max: the ring design's deflection bound, rad (NaN: not designed).
     """
 
     surface: str
     height: float
     radius: float
     rise: float
+    standoff: float = 0.0
+    view: Optional[Tuple[float, float]] = None
+    segment: int = -1
+    section: str = ''
+    gamma_max: float = math.nan
 
 
 def ring_specs(casing: Casing, scanner: ScannerModel, options: PlanOptions
@@ -307,7 +382,7 @@ def ring_specs(casing: Casing, scanner: ScannerModel, options: PlanOptions
     cone = _cone_of(casing)
     layout = ring_layout(cone.bottom_radius, cone.height, cone.cone_angle, scanner,
                          options.compensate_overlap)
-    surfaces = list(SURFACES) if options.surfaces == 'both' else [options.surfaces]
+    surfaces = list(planned_surfaces(options.surfaces)[0])
     specs: List[RingSpec] = []
     for surface in surfaces:
         radii = cone.surface_radius(surface, layout.heights)
@@ -315,6 +390,120 @@ def ring_specs(casing: Casing, scanner: ScannerModel, options: PlanOptions
             specs.append(RingSpec(surface, float(layout.heights[k]), float(radii[k]),
                                   float(layout.rises[k])))
     return specs, layout
+
+
+def design_settings(options: PlanOptions, margin: float = 0.0,
+                    fixed_standoffs: Sequence[Tuple[str, float]] = ()) -> DesignSettings:
+    """The ring-design settings of plan options (:mod:`.ring_design`).
+
+    :param options: plan options.
+    :param margin: deflection margin of the method, rad.
+    :param fixed_standoffs: ``(wall, AW)`` pairs that fix a wall's standoff (AW 0: chosen).
+    :returns: the settings.
+    """
+    walls, faces = planned_surfaces(options.surfaces)
+    return DesignSettings(walls=walls, faces=faces, mode=options.ring_standoff,
+                          standoff_range=tuple(options.standoff_range),
+                          fixed_standoffs=tuple((w, float(a)) for w, a in fixed_standoffs
+                                                if a),
+                          overlap=options.ring_overlap, margin=margin, speed=options.speed,
+                          adjust_time=options.adjust_time,
+                          min_density=options.min_point_density,
+                          min_inner_path_radius=options.min_inner_path_radius,
+                          compensate=options.compensate_overlap)
+
+
+def _in_bore(profile: WallProfile, point: Tuple[float, float]) -> bool:
+    """Whether a scanner point lies in the bore (inner rings and faces seen from inside)."""
+    return bool(in_bore(profile, point))
+
+
+def order_rings(profile: WallProfile, rings: Sequence[RingDesign]) -> List[RingDesign]:
+    """Scan order of designed rings: from outside bottom-up, then from the bore bottom-up.
+
+    Inner-wall rings and face rings whose scanner point lies in the bore are scanned from
+    inside, the others from outside or above the part (the paper's order: outer rings
+    bottom-up, then inner rings bottom-up, section by section).
+
+    :param profile: the wall section.
+    :param rings: ring designs.
+    :returns: the rings in scan order.
+    """
+    def key(r: RingDesign) -> Tuple[int, float, float]:
+        inside = r.surface == 'inner' or (r.surface == 'face'
+                                          and _in_bore(profile, r.scanner_point))
+        return (1 if inside else 0, r.target[1], r.target[0])
+
+    return sorted(rings, key=key)
+
+
+def section_ring_specs(casing: Casing, scanner: ScannerModel, options: PlanOptions,
+                       margin: float = 0.0,
+                       fixed_standoffs: Sequence[Tuple[str, float]] = ()
+                       ) -> Tuple[List[RingSpec], Tuple[LeftOut, ...]]:
+    """Rings of every section of a casing's wall profile, in scan order.
+
+    :param casing: any casing with a ``profile`` (cone, section list, mesh).
+    :param scanner: scanner.
+    :param options: options (surfaces, ring design).
+    :param margin: deflection margin of the method, rad.
+    :param fixed_standoffs: ``(wall, AW)`` pairs fixing a wall's standoff.
+    :returns: ``(specs, left_out)``.
+    :raises PlanningError: when the casing has no profile or nothing can be planned.
+    """
+    profile = _profile_of(casing)
+    rings = design_rings(profile, scanner, design_settings(options, margin, fixed_standoffs),
+                         Meridian(profile, clearance=options.body_clearance))
+    specs = [RingSpec(r.surface, r.target[1], r.target[0], 0.0, standoff=r.standoff,
+                      view=r.view, segment=r.segment, section=r.section,
+                      gamma_max=r.gamma_max)
+             for r in order_rings(profile, rings.rings)]
+    if not specs:
+        lines = '; '.join(lo.describe() for lo in rings.left_out) or 'no surface requested'
+        raise PlanningError(f'nothing of the casing can be scanned with surfaces '
+                            f'{options.surfaces!r}: {lines}')
+    return specs, rings.left_out
+
+
+def uses_sections(casing: Casing, options: PlanOptions) -> bool:
+    """Whether a plan of ``casing`` is made per section (else the paper's single cone).
+
+    The paper's layout (:func:`ring_specs`) serves a parametric cone planned with fixed
+    standoffs and without faces; everything else is planned per section.
+
+    :param casing: the casing.
+    :param options: options.
+    :returns: True for the ring design per section.
+    """
+    walls, faces = planned_surfaces(options.surfaces)
+    return not (isinstance(casing, ConeCasing) and options.ring_standoff == 'fixed'
+                and not faces)
+
+
+def _profile_of(casing: Casing) -> WallProfile:
+    """The wall profile of a casing.
+
+    :raises PlanningError: if the casing has none.
+    """
+    profile = getattr(casing, 'profile', None)
+    if not isinstance(profile, WallProfile):
+        raise PlanningError(f'casing {type(casing).__name__} has no wall profile: give a '
+                            'ConeCasing, a ProfileCasing (section list) or a MeshCasing')
+    return profile
+
+
+def _view_frames(view: Tuple[float, float], phi: np.ndarray) -> np.ndarray:
+    """Scanner orientations looking along a meridian direction at azimuths ``phi``.
+
+    :param view: ``(d_r, d_z)``, unit.
+    :param phi: ``(K,)`` azimuths of the tangent points, rad.
+    :returns: ``(K, 3, 3)`` rotation matrices, columns x (travel, CCW), y = z x x, z (view).
+    """
+    er = np.column_stack([np.cos(phi), np.sin(phi), np.zeros_like(phi)])
+    et = np.column_stack([-np.sin(phi), np.cos(phi), np.zeros_like(phi)])
+    zax = view[0] * er + view[1] * np.array([0.0, 0.0, 1.0])
+    yax = np.cross(zax, et)
+    return np.stack([et, yax, zax], axis=2)
 
 
 def _frame(surface: str, cone_angle: float, phi: np.ndarray) -> np.ndarray:
@@ -342,10 +531,11 @@ def build_ring(spec: RingSpec, gamma: float, cone_angle: float, scanner: Scanner
                ) -> Tuple[Ring, np.ndarray, np.ndarray, np.ndarray]:
     """Poses of one ring (see the module docstring for the sequence).
 
-    :param spec: the ring's wall, height and radius.
+    :param spec: the ring's wall, height and radius (and its own standoff and view
+        direction for a ring of a wall profile).
     :param gamma: deflection angle, rad.
-    :param cone_angle: beta, rad.
-    :param scanner: scanner (standoff).
+    :param cone_angle: beta, rad (the paper's rings; unused with ``spec.view``).
+    :param scanner: scanner (its standoff unless ``spec.standoff`` is given).
     :param index: ring index in the plan.
     :param first_pose: index of the ring's first pose in the plan.
     :param gamma_max: the field model's bound, rad (informative).
@@ -353,11 +543,15 @@ def build_ring(spec: RingSpec, gamma: float, cone_angle: float, scanner: Scanner
         first pose's kind is RISE and is replaced by the caller for the first ring of a set.
     :raises PlanningError: on a non-positive path radius.
     """
-    aw = scanner.standoff
-    cb, sb = math.cos(cone_angle), math.sin(cone_angle)
+    aw = spec.standoff or scanner.standoff
     sign = 1.0 if spec.surface == 'outer' else -1.0
-    rho = spec.radius + sign * aw * cb
-    z_s = spec.height - sign * aw * sb
+    if spec.view is None:
+        cb, sb = math.cos(cone_angle), math.sin(cone_angle)
+        rho = spec.radius + sign * aw * cb
+        z_s = spec.height - sign * aw * sb
+    else:
+        rho = spec.radius - aw * spec.view[0]
+        z_s = spec.height - aw * spec.view[1]
     if rho <= 0.0:
         raise PlanningError(f'ring {index} ({spec.surface}): the scanner path radius '
                             f'{rho:.4f} m is not positive')
@@ -369,7 +563,8 @@ def build_ring(spec: RingSpec, gamma: float, cone_angle: float, scanner: Scanner
     half = math.tan(0.5 * step) * rho
     # Eq. 19-20: the vertex poses are rot(z, k step) applied to the side-0 frame.
     phi = step * np.arange(n + 1)
-    frames = _frame(spec.surface, cone_angle, phi)             # side k orientation
+    frames = _frame(spec.surface, cone_angle, phi) if spec.view is None else \
+        _view_frames(spec.view, phi)                           # side k orientation
     vert_phi = step * (np.arange(1, n + 1) - 0.5)              # vertex V_k, k = 1..n
     vr = rho / math.cos(0.5 * step)
     verts = np.column_stack([vr * np.cos(vert_phi), vr * np.sin(vert_phi),
@@ -394,7 +589,10 @@ def build_ring(spec: RingSpec, gamma: float, cone_angle: float, scanner: Scanner
                 scan_length=n * side, rise_length=spec.rise, first_pose=first_pose,
                 pose_count=count, scanner_height=z_s, adjust_angle=step,
                 gamma_max=float(gamma_max),
-                scan_length_eq2=n * (spec.radius + sign * aw) * math.tan(gamma), standoff=aw)
+                scan_length_eq2=n * (spec.radius + sign * aw) * math.tan(gamma), standoff=aw,
+                segment=spec.segment, section=spec.section)
+    if spec.view is not None:
+        ring.scan_length_eq2 = n * rho * math.tan(gamma)
     return ring, pos, rot, kinds
 
 
@@ -418,8 +616,12 @@ def scanner_at_standoff(scanner: ScannerModel, standoff: float, what: str) -> Sc
 def assemble_plan(casing: Casing, scanner: ScannerModel, options: PlanOptions,
                   specs: Sequence[RingSpec], gammas: Sequence[float],
                   gamma_max: Optional[Sequence[float]] = None, method: str = '',
-                  standoffs: Optional[Sequence[float]] = None) -> ScanPlan:
+                  standoffs: Optional[Sequence[float]] = None,
+                  left_out: Sequence[str] = ()) -> ScanPlan:
     """Build the full plan from rings and their deflection angles (approach ... retreat).
+
+    The paper's rings (specs without a view direction) get the paper's transfers; rings of
+    a wall profile are joined by collision-free transits (:func:`.meridian.transit`).
 
     :param casing: casing.
     :param scanner: scanner.
@@ -432,9 +634,14 @@ def assemble_plan(casing: Casing, scanner: ScannerModel, options: PlanOptions,
         the scanner's ``(standoff_min, standoff_max)`` (default: ``scanner.standoff`` for
         every ring); the ring's path radius and height follow it, the plan keeps
         ``scanner``.
+    :param left_out: lines naming what the rings leave out (:class:`~.ring_design.LeftOut`),
+        recorded in the plan.
     :returns: the plan (band not yet checked).
     :raises PlanningError: on inconsistent inputs or infeasible inner rings.
     """
+    if any(s.view is not None for s in specs):
+        return _assemble_sections(casing, scanner, options, specs, gammas, gamma_max, method,
+                                  standoffs, tuple(left_out))
     cone = _cone_of(casing)
     if len(gammas) != len(specs):
         raise PlanningError(f'{len(gammas)} deflection angles for {len(specs)} rings')
@@ -520,6 +727,18 @@ def assemble_plan(casing: Casing, scanner: ScannerModel, options: PlanOptions,
     else:
         add(np.array([last_p[0], last_p[1], max(top, last_p[2])]), last_r, RETREAT,
             len(rings) - 1)
+    return _finish(casing, scanner, options, positions, rotations, kinds, ring_of, rings,
+                   method)
+
+
+def _finish(casing: Casing, scanner: ScannerModel, options: PlanOptions,
+            positions: List[np.ndarray], rotations: List[np.ndarray], kinds: List[np.ndarray],
+            ring_of: List[np.ndarray], rings: List[Ring], method: str,
+            left_out: Tuple[str, ...] = ()) -> ScanPlan:
+    """Stack the pose blocks of a plan and compute its totals (Eq. 14, 15, 18).
+
+    :returns: the plan.
+    """
     P = np.vstack(positions)
     R = np.concatenate(rotations, axis=0)
     K = np.concatenate(kinds)
@@ -531,7 +750,7 @@ def assemble_plan(casing: Casing, scanner: ScannerModel, options: PlanOptions,
     n_total = int(sum(r.postures for r in rings))
     Q = Q_scan + Q_rise
     duration = Q / options.speed + n_total * options.adjust_time
-    notes = tuple(getattr(casing, 'notes', ()))
+    notes = tuple(getattr(casing, 'notes', ())) + tuple(left_out)
     return ScanPlan(positions=P, quaternions=tf.quat_from_matrix(R), kinds=K,
                     trigger=K == SCAN, ring_index=ring_index, positioner_yaw=None,
                     rings=rings, scan_length=Q_scan, rise_length=Q_rise, path_length=Q,
@@ -539,7 +758,160 @@ def assemble_plan(casing: Casing, scanner: ScannerModel, options: PlanOptions,
                     adjust_time=options.adjust_time, method=method or options.method,
                     casing=casing, scanner=scanner, transfer_length=transfer,
                     scan_length_eq2=float(sum(r.scan_length_eq2 for r in rings)),
-                    options=options, notes=notes)
+                    options=options, notes=notes, left_out=tuple(left_out))
+
+
+def _assemble_sections(casing: Casing, scanner: ScannerModel, options: PlanOptions,
+                       specs: Sequence[RingSpec], gammas: Sequence[float],
+                       gamma_max: Optional[Sequence[float]], method: str,
+                       standoffs: Optional[Sequence[float]], left_out: Tuple[str, ...]
+                       ) -> ScanPlan:
+    """:func:`assemble_plan` for rings of a wall profile (transits in the meridian plane).
+
+    A ring scanned from outside is approached from ``approach_distance`` behind its start
+    pose along the view and left the same way; a ring in the bore from above it (the
+    transits of :func:`.meridian.transit` go over the top rim, ``transfer_clearance`` above
+    the part). The plan starts behind (or above) its first ring and ends backed off and up
+    above the part.
+
+    :raises PlanningError: on inconsistent inputs or when two rings have no clear transit.
+    """
+    if len(gammas) != len(specs):
+        raise PlanningError(f'{len(gammas)} deflection angles for {len(specs)} rings')
+    if standoffs is not None and len(standoffs) != len(specs):
+        raise PlanningError(f'{len(standoffs)} standoffs for {len(specs)} rings')
+    profile = _profile_of(casing)
+    meridian = Meridian(profile, clearance=options.body_clearance)
+    top = profile.z_max + options.transfer_clearance
+    outside = profile.r_max + options.transfer_clearance + max(meridian.body.size)
+    positions: List[np.ndarray] = []
+    rotations: List[np.ndarray] = []
+    kinds: List[np.ndarray] = []
+    ring_of: List[np.ndarray] = []
+    rings: List[Ring] = []
+    count = 0
+
+    def add(p: np.ndarray, r: np.ndarray, k: int, ring: int) -> None:
+        nonlocal count
+        positions.append(np.atleast_2d(p))
+        rotations.append(r.reshape(-1, 3, 3))
+        kinds.append(np.full(positions[-1].shape[0], k, dtype=np.uint8))
+        ring_of.append(np.full(positions[-1].shape[0], ring, dtype=np.int64))
+        count += positions[-1].shape[0]
+
+    def back_of(p: np.ndarray, rot: np.ndarray, bore: bool) -> np.ndarray:
+        return p.copy() if bore else p - options.approach_distance * rot[:, 2]
+
+    prev: Optional[Tuple[np.ndarray, np.ndarray, bool]] = None
+    for idx, (spec, gamma) in enumerate(zip(specs, gammas)):
+        if standoffs is not None:
+            spec = replace(spec, standoff=float(scanner_at_standoff(
+                scanner, standoffs[idx], f'ring {idx}').standoff))
+        gmax = float(gamma_max[idx]) if gamma_max is not None else 0.0
+        ring, pos, rot, knd = build_ring(spec, gamma, 0.0, scanner, idx, 0, gmax)
+        bore = _in_bore(profile, (ring.path_radius, ring.scanner_height))
+        if bore and ring.path_radius < options.min_inner_path_radius:
+            raise PlanningError(
+                f'ring {idx} ({spec.section}, {spec.surface}): the scanner path radius '
+                f'{ring.path_radius:.4f} m is below min_inner_path_radius '
+                f'{options.min_inner_path_radius} m: the scanner does not fit inside')
+        knd = knd.copy()
+        q_start = tf.quat_from_matrix(rot[0])
+        b_start = back_of(pos[0], rot[0], bore)
+        if prev is None:
+            first = np.array([b_start[0], b_start[1], max(top, b_start[2])]) if bore \
+                else b_start
+            add(first, rot[0], APPROACH, idx)
+            knd[0] = APPROACH
+            ring.rise_length = 0.0
+        else:
+            pa, ra, bore_a = prev
+            qa = tf.quat_from_matrix(ra)
+            way = transit(meridian, pa, qa, back_of(pa, ra, bore_a), pos[0], q_start,
+                          b_start, top, outside)
+            if way is None:
+                raise PlanningError(
+                    f'no collision-free transit from ring {idx - 1} ({rings[-1].section}, '
+                    f'{rings[-1].surface}) to ring {idx} ({spec.section}, {spec.surface}) '
+                    f'with the scanner body {options.body_clearance} m clear of the part')
+            if way:
+                for w in way:
+                    kind = RETREAT if w.kind == 'retreat' else APPROACH
+                    add(w.position, tf.matrix_from_quat(w.quat), kind,
+                        idx - 1 if kind == RETREAT else idx)
+                knd[0] = APPROACH
+                ring.rise_length = 0.0
+            else:
+                ring.rise_length = float(np.linalg.norm(pos[0] - pa))
+        ring.first_pose = count
+        add(pos, rot, 0, idx)
+        kinds[-1] = knd
+        rings.append(ring)
+        prev = (pos[-1], rot[-1], bore)
+    assert prev is not None
+    pa, ra, bore_a = prev
+    back = back_of(pa, ra, bore_a)
+    if not bore_a:
+        add(back, ra, RETREAT, len(rings) - 1)
+    add(np.array([back[0], back[1], max(top, back[2])]), ra, RETREAT, len(rings) - 1)
+    return _finish(casing, scanner, options, positions, rotations, kinds, ring_of, rings,
+                   method, left_out)
+
+
+def paper_cone_check(casing: Casing, options: PlanOptions) -> None:
+    """Refuse what method ``'paper'`` does not plan: anything but one cone's two walls.
+
+    The paper's method (Eq. 2-18 with the printed deflection angles) is made for a single
+    truncated cone widening upward; a mesh or section list qualifies when its profile is
+    one such cone (one outer and one inner wall segment).
+
+    :param casing: the casing.
+    :param options: options (``surfaces``).
+    :raises PlanningError: naming why and which methods plan the part.
+    """
+    walls, faces = planned_surfaces(options.surfaces)
+    use = "use method 'model' or 'optimized'"
+    if faces:
+        raise PlanningError(f"method 'paper' plans the walls of the paper's cone, not faces "
+                            f"(plan.surfaces {options.surfaces!r}); {use}")
+    if isinstance(casing, ConeCasing):
+        return
+    profile = getattr(casing, 'profile', None)
+    if isinstance(profile, WallProfile):
+        outer, inner = profile.segments_of('outer'), profile.segments_of('inner')
+        if len(outer) != 1 or len(inner) != 1 or outer[0].kind != 'cone' \
+                or outer[0].beta <= 0.0:
+            names = ', '.join(s.name for s in profile.sections)
+            raise PlanningError(
+                f"method 'paper' plans the paper's single cone widening upward; this casing "
+                f'has {len(profile.sections)} sections ({names}) with {len(outer)} outer and '
+                f'{len(inner)} inner wall segments; {use} (rings per section)')
+    try:
+        _cone_of(casing)
+    except PlannerError as exc:
+        raise PlanningError(f"method 'paper' needs the casing's single cone: {exc}; {use}"
+                            ) from exc
+
+
+def check_posture_limit(plan: ScanPlan, limit: int) -> None:
+    """Refuse a plan with more posture adjustments than ``limit`` (0: no limit).
+
+    :param plan: the plan.
+    :param limit: ``plan.max_postures``.
+    :raises PlanningError: naming the sections by their postures, most first.
+    """
+    if not limit or plan.posture_count <= limit:
+        return
+    per: Dict[str, List[int]] = {}
+    for r in plan.rings:
+        name = r.section or f'{r.surface} wall'
+        per.setdefault(name, []).append(r.postures)
+    worst = sorted(per.items(), key=lambda kv: -sum(kv[1]))
+    parts = ', '.join(f'{name}: {sum(n)} in {len(n)} ring(s)' for name, n in worst)
+    raise PlanningError(
+        f'the plan needs {plan.posture_count} posture adjustments, more than plan.max_postures '
+        f'{limit}: {parts}; section {worst[0][0]!r} needs the most (raise the limit, widen '
+        'plan.standoff_range or plan fewer surfaces)')
 
 
 def plan_scan(casing: Casing, scanner: ScannerModel, options: Optional[PlanOptions] = None,
@@ -565,7 +937,7 @@ def plan_scan(casing: Casing, scanner: ScannerModel, options: Optional[PlanOptio
         raise PlanningError(f'options must be PlanOptions, got {type(options).__name__}')
     if not isinstance(scanner, ScannerModel):
         raise PlanningError(f'scanner must be a ScannerModel, got {type(scanner).__name__}')
-    _cone_of(casing)
+    _profile_of(casing)
     options.validate()
     method = get_method(options.method)
     mopts = method_options_of(method, method_options)
@@ -581,6 +953,7 @@ def plan_scan(casing: Casing, scanner: ScannerModel, options: Optional[PlanOptio
     if plan.method != method.name:
         raise PlanningError(f'method {method.name!r} returned a plan of method '
                             f'{plan.method!r}')
+    check_posture_limit(plan, options.max_postures)
     if options.check_band:
         report = check_band(plan)
         if not report.ok:

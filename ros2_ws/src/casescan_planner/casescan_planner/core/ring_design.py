@@ -507,6 +507,13 @@ class RingDesigner:
 
     def _why(self, seg: ProfileSegment, s: float) -> str:
         """The constraint that fails at a ring centre for every standoff."""
+        _, R = self._ring_geometry(seg, min(max(s, 0.0), seg.length))
+        need = self.aw_lo * math.cos(seg.beta) + self.settings.min_inner_path_radius
+        if seg.wall == 'inner' and R < need:
+            return (f'the bore (r {R:.3f} m there) is too narrow for the scanner: a ring '
+                    f'needs r >= {need:.3f} m (nearest standoff {self.aw_lo:.3f} m along the '
+                    f'wall normal + min_inner_path_radius '
+                    f'{self.settings.min_inner_path_radius} m)')
         grid = np.linspace(self.aw_lo, self.aw_hi, 41)
         ev = self.evaluate(seg, s, grid)
         for name in ('band', 'radius', 'body', 'sight', 'density'):

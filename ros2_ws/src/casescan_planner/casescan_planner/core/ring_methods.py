@@ -22,7 +22,8 @@ from typing import Any, ClassVar, List, Optional, Sequence, Tuple, Type
 from casescan_planner.core.field import max_deflection
 from casescan_planner.core.method_options import MethodOptions
 from casescan_planner.core.plan import (PlanOptions, RingSpec, ScanPlan, assemble_plan,
-                                        ring_specs)
+                                        paper_cone_check, ring_specs, section_ring_specs,
+                                        uses_sections)
 from casescan_planner.core.scanner import ScannerModel
 from casescan_planner.errors import PlannerError, PlanningError
 
@@ -66,11 +67,22 @@ class _PaperRings(abc.ABC):
 
 
 class PaperMethod(_PaperRings):
-    """Method ``'paper'``: the deflection angles are given per ring."""
+    """Method ``'paper'``: the deflection angles are given per ring.
+
+    It plans the paper's part only: one truncated cone widening upward, its two walls
+    (:func:`~.plan.paper_cone_check` refuses anything else, naming ``model`` and
+    ``optimized``, which plan rings per section).
+    """
 
     name: ClassVar[str] = 'paper'
     summary: ClassVar[str] = ("the paper's rings with the deflection angle of each ring "
                               'given in plan.deflection_angles (Table 4 by default)')
+
+    def plan(self, casing: Any, scanner: ScannerModel, plan_options: PlanOptions,
+             method_options: MethodOptions, cell: Optional[Any]) -> ScanPlan:
+        """Refuse what is not the paper's cone, then plan its rings."""
+        paper_cone_check(casing, plan_options)
+        return super().plan(casing, scanner, plan_options, method_options, cell)
 
     def gammas(self, specs: List[RingSpec], per_surface: int, scanner: ScannerModel,
                plan_options: PlanOptions) -> Tuple[List[float], List[float]]:
@@ -99,11 +111,30 @@ class PaperMethod(_PaperRings):
 
 
 class ModelMethod(_PaperRings):
-    """Method ``'model'``: gamma of each ring = gamma_max - margin (Eq. 10)."""
+    """Method ``'model'``: gamma of each ring = gamma_max - margin (Eq. 10).
+
+    On a casing planned per section (:func:`~.plan.uses_sections`: a multi-section
+    profile, faces, or ``plan.ring_standoff`` ``'optimal'``) the rings come from the ring
+    design of every wall segment and face (:func:`~.plan.section_ring_specs`: standoff
+    and pitch per ring minimising Eq. 18); surfaces the scanner cannot reach are left out
+    by name and listed in the plan.
+    """
 
     name: ClassVar[str] = 'model'
     summary: ClassVar[str] = ("the paper's rings with the field model's largest deflection "
                               'angle (Eq. 10) minus plan.deflection_margin')
+
+    def plan(self, casing: Any, scanner: ScannerModel, plan_options: PlanOptions,
+             method_options: MethodOptions, cell: Optional[Any]) -> ScanPlan:
+        """Plan per section when the casing needs it, else the paper's rings."""
+        if not uses_sections(casing, plan_options):
+            return super().plan(casing, scanner, plan_options, method_options, cell)
+        margin = plan_options.deflection_margin
+        specs, left = section_ring_specs(casing, scanner, plan_options, margin=margin)
+        bounds = [s.gamma_max for s in specs]
+        gammas = [g - margin for g in bounds]
+        return assemble_plan(casing, scanner, plan_options, specs, gammas, bounds, self.name,
+                             left_out=[lo.describe() for lo in left])
 
     def gammas(self, specs: List[RingSpec], per_surface: int, scanner: ScannerModel,
                plan_options: PlanOptions) -> Tuple[List[float], List[float]]:
