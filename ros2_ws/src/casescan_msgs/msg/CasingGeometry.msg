@@ -17,8 +17,10 @@ float64 cone_angle
 # Nominal wall thickness (design, normal to the wall, before chemical milling), m.
 float64 wall_thickness
 
-# Optional mesh of the real part (STL, OBJ or PLY; m or mm, any placement: its axis is fitted
-# and the mesh moved to the workpiece frame). Empty: the parametric cone above is the casing.
+# Optional file of the real part: a mesh (STL, OBJ or PLY, m or mm, any placement: its axis
+# is fitted) or a YAML section list (.yaml/.yml, casescan_planner.core.sections). The cone
+# fields above are then the part's single-cone view (0 when it has none) and are ignored.
+# Empty: the parametric cone above is the casing.
 string mesh_file
 
 # Parametric casing only: add the chemically milled features (ribs, bosses, pockets).

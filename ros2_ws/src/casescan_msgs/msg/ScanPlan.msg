@@ -49,3 +49,7 @@ float64 estimated_duration
 # made for a cell (methods "paper", "model"), which runs in any cell.
 string cell_name
 string cell_sha256
+
+# Surfaces the plan leaves out, one line each: section, extent and the reason (e.g. the bore
+# is too narrow for the scanner, the part stands on that face). Empty: everything planned.
+string[] left_out

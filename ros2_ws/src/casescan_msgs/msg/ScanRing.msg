@@ -3,11 +3,13 @@
 
 uint8 SURFACE_OUTER=0
 uint8 SURFACE_INNER=1
+uint8 SURFACE_FACE=2
 
 # Ring number in scan order, 0-based.
 uint32 index
 
-# Which wall this ring scans (SURFACE_OUTER or SURFACE_INNER).
+# What this ring scans: a wall (SURFACE_OUTER, SURFACE_INNER) or a radial face of the wall
+# section (SURFACE_FACE: flange faces, steps, end rims; the scanner looks along the axis).
 uint8 surface
 
 # Height of the ring's scan line on the casing wall (H_i, or H_iv with overlap compensation),
@@ -39,3 +41,10 @@ uint32 pose_count
 # Viewing distance AW of this ring along the wall normal, m (a plan may view rings from
 # different distances; path_radius and the scanner height follow it). 0: not given.
 float64 standoff
+
+# Segment of the casing's wall profile this ring scans (index into the profile's segments,
+# see casescan_planner.core.profile); -1: the casing's single cone (the paper's rings).
+int32 segment
+
+# Name of the section the ring belongs to (e.g. "cone", "top flange"); '' for -1 above.
+string section

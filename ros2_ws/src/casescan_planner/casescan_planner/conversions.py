@@ -214,6 +214,8 @@ def ring_to_msg(ring: Ring) -> ScanRing:
     msg.first_pose = int(ring.first_pose)
     msg.pose_count = int(ring.pose_count)
     msg.standoff = float(ring.standoff)
+    msg.segment = int(ring.segment)
+    msg.section = str(ring.section)
     return msg
 
 
@@ -226,7 +228,7 @@ def plan_frame(plan: ScanPlan, frame_id: str = '') -> str:
     """
     if frame_id or plan.frame_id:
         return frame_id or plan.frame_id
-    return plan.casing.cone.frame_id if plan.casing is not None else 'workpiece'
+    return str(getattr(plan.casing, 'frame_id', '') or 'workpiece')
 
 
 def plan_to_msg(plan: ScanPlan, stamp: Optional[Time] = None, frame_id: str = ''
@@ -265,6 +267,7 @@ def plan_to_msg(plan: ScanPlan, stamp: Optional[Time] = None, frame_id: str = ''
     msg.estimated_duration = float(plan.estimated_duration)
     if plan.cell is not None:
         msg.cell_name, msg.cell_sha256 = plan.cell.name, plan.cell.sha256
+    msg.left_out = [str(line) for line in plan.left_out]
     return msg
 
 
@@ -318,7 +321,8 @@ def _ring_from_msg(r: Any, k: int, positions: np.ndarray) -> Ring:
                 adjust_angle=2.0 * math.pi / postures if postures else 0.0,
                 scan_length_eq2=(postures * (float(r.radius) + sign * aw) * math.tan(gamma)
                                  if aw > 0.0 else 0.0),
-                standoff=aw)
+                standoff=aw, segment=int(getattr(r, 'segment', -1)),
+                section=str(getattr(r, 'section', '')))
 
 
 def plan_from_msg(msg: Any) -> ScanPlan:
@@ -372,7 +376,8 @@ def plan_from_msg(msg: Any) -> ScanPlan:
                     adjust_time=float(msg.adjust_time), method=str(msg.method),
                     casing=casing, scanner=scanner, transfer_length=transfer,
                     scan_length_eq2=float(sum(r.scan_length_eq2 for r in rings)),
-                    notes=tuple(getattr(casing, 'notes', ())), frame_id=frame, cell=cell)
+                    notes=tuple(getattr(casing, 'notes', ())), frame_id=frame, cell=cell,
+                    left_out=tuple(str(x) for x in getattr(msg, 'left_out', ())))
 
 
 def plan_to_pose_array(plan: ScanPlan, stamp: Optional[Time] = None, frame_id: str = ''

@@ -20,7 +20,7 @@ import math
 import os
 import threading
 from dataclasses import dataclass, field
-from typing import List, Optional, Tuple
+from typing import Any, List, Optional, Tuple
 
 import numpy as np
 import trimesh
@@ -36,6 +36,8 @@ from casescan_planner.errors import CasingError, MeshError
 
 FEATURE_KINDS = ('pocket', 'boss')
 
+#: File suffixes :func:`casing_from_parameters` reads as a YAML section list, not a mesh.
+SECTION_LIST_SUFFIXES = ('.yaml', '.yml')
 #: Largest mesh file accepted by :meth:`MeshCasing.from_file`, bytes.
 MAX_MESH_BYTES = 1_000_000_000
 #: Default and allowed range of the ``spacing`` argument of the casings' ``mesh()``, m.
@@ -826,15 +828,15 @@ def load_mesh_casing(path: str, frame_id: str = 'workpiece') -> 'MeshCasing':
 def casing_from_parameters(bottom_radius: float, height: float, cone_angle: float,
                            wall_thickness: float, *, mesh_file: str = '',
                            with_features: bool = False,
-                           frame_id: str = 'workpiece') -> 'ConeCasing | MeshCasing':
+                           frame_id: str = 'workpiece') -> Any:
     """Build a casing from the fields of ``casescan_msgs/CasingGeometry``.
 
     :param bottom_radius: R0, m (ignored when ``mesh_file`` is given).
     :param height: H, m (ignored with a mesh).
     :param cone_angle: beta, rad (ignored with a mesh).
     :param wall_thickness: nominal wall, m (ignored with a mesh).
-    :param mesh_file: mesh of the real part, '' = parametric cone (loaded through
-        :func:`load_mesh_casing`).
+    :param mesh_file: mesh of the real part, or a YAML section list (``.yaml`` / ``.yml``,
+        :class:`~casescan_planner.core.sections.ProfileCasing`); '' = parametric cone.
     :param with_features: parametric cone: add the paper's milled features scaled to it
         (see :func:`paper_features`).
     :param frame_id: frame id.
@@ -842,6 +844,9 @@ def casing_from_parameters(bottom_radius: float, height: float, cone_angle: floa
     :raises CasingError: on invalid parameters or a bad mesh.
     """
     if mesh_file:
+        if os.path.splitext(mesh_file)[1].lower() in SECTION_LIST_SUFFIXES:
+            from casescan_planner.core.sections import ProfileCasing
+            return ProfileCasing.from_yaml(mesh_file, frame_id=frame_id)
         return load_mesh_casing(mesh_file, frame_id=frame_id)
     plain = ConeCasing(bottom_radius=bottom_radius, height=height, cone_angle=cone_angle,
                        wall_thickness=wall_thickness, frame_id=frame_id)
@@ -869,21 +874,23 @@ def scaled_paper_features(casing: ConeCasing) -> Tuple[Feature, ...]:
     return tuple(out)
 
 
-def casing_summary(casing: 'ConeCasing | MeshCasing') -> str:
+def casing_summary(casing: Any) -> str:
     """One-line description of a casing for logs.
 
-    :param casing: the casing.
+    :param casing: the casing (cone, mesh or section list).
     :returns: text with R0, H, beta (deg), wall (mm) and the number of features (the single
-        cone of a mesh casing), plus its sections and identity.
+        cone of a mesh casing or section list), plus its sections and identity.
     """
     src: Optional[str] = getattr(casing, 'path', None)
-    if isinstance(casing, MeshCasing) and casing.cone_view is None:
-        text = f'H {casing.height:.4f} m, no single cone ({casing.cone_reason})'
-    else:
-        text = (f'R0 {casing.bottom_radius:.4f} m, H {casing.height:.4f} m, beta '
-                f'{math.degrees(casing.cone_angle):.3f} deg, wall '
-                f'{casing.wall_thickness * 1000:.2f} mm, {len(casing.features)} features')
-    if isinstance(casing, MeshCasing):
+    try:
+        cone = casing.cone
+        text = (f'R0 {cone.bottom_radius:.4f} m, H {cone.height:.4f} m, beta '
+                f'{math.degrees(cone.cone_angle):.3f} deg, wall '
+                f'{cone.wall_thickness * 1000:.2f} mm, '
+                f'{len(getattr(casing, "features", ()))} features')
+    except CasingError as exc:
+        text = f'H {casing.height:.4f} m, no single cone ({exc})'
+    if not isinstance(casing, ConeCasing):
         text += (f', {len(casing.sections)} sections ('
                  f'{", ".join(s.name for s in casing.sections)}), {casing.identity}')
     return text + (f', mesh {src}' if src else '')
