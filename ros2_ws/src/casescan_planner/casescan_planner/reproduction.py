@@ -90,7 +90,7 @@ def _rows() -> Tuple[List[Row], List[str]]:
         rows.append(('Eq. 18', f'T Table {table} (polygon)', t_print, plan.estimated_duration,
                      's', f'T = Q/v + N t = {plan.path_length / plan.speed:.3f} + '
                      f'{plan.posture_count * plan.adjust_time:.1f} from the model\'s own Q, N'))
-    model = plan_scan(cas, sc, PlanOptions(method='model'))
+    model = plan_scan(cas, sc, PlanOptions(method='model', ring_standoff='fixed'))
     both = plan_scan(cas, sc, PlanOptions(method='paper', surfaces='both'))
     notes.append('Method model (gamma = Eq. 10 bound per ring): gammas '
                  + ', '.join(f'{math.degrees(r.deflection_angle):.3f}' for r in model.rings)

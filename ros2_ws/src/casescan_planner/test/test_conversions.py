@@ -13,7 +13,8 @@ from geometry_msgs.msg import Pose
 from casescan_planner.conversions import plan_from_msg, plan_to_msg
 from casescan_planner.core.casing import (ConeCasing, MeshCasing, casing_from_parameters,
                                           paper_casing)
-from casescan_planner.core.kinds import SURFACES, SegmentKind, surface_code, surface_name
+from casescan_planner.core.kinds import (RING_SURFACES, SURFACES, SegmentKind, surface_code,
+                                         surface_name)
 from casescan_planner.core.plan import (PlanOptions, assemble_plan, paper_options, plan_scan,
                                         ring_specs)
 from casescan_planner.core.scanner import paper_scanner
@@ -32,14 +33,16 @@ def test_message_kind_constants_are_the_core_segment_kinds():
 
 
 def test_message_surface_constants_are_the_core_surfaces():
-    assert _constants(ScanRing, 'SURFACE_') == {s.upper(): k for k, s in enumerate(SURFACES)}
-    for name in SURFACES:
+    assert _constants(ScanRing, 'SURFACE_') == {s.upper(): k
+                                                for k, s in enumerate(RING_SURFACES)}
+    assert RING_SURFACES[:len(SURFACES)] == SURFACES
+    for name in RING_SURFACES:
         assert surface_name(surface_code(name)) == name
 
 
 def test_unknown_surfaces_are_refused():
     with pytest.raises(PlannerError, match='surface code'):
-        surface_name(2)
+        surface_name(3)
     with pytest.raises(PlannerError, match='surface must be one of'):
         surface_code('top')
 

@@ -174,7 +174,7 @@ OTHER_CASINGS = [
 @pytest.mark.parametrize('casing', OTHER_CASINGS)
 @pytest.mark.parametrize('method', ['model', 'paper'])
 def test_geometry_other_casings(casing, method):
-    opts = PlanOptions(method=method, surfaces='both',
+    opts = PlanOptions(method=method, surfaces='both', ring_standoff='fixed',
                        deflection_angles=(math.radians(5.0),), check_band=False)
     plan = plan_scan(casing, SC, opts)
     _check_structure(plan)
@@ -241,12 +241,14 @@ def test_uncompensated_rings_touch_and_overhang(table3):
 
 
 def test_model_method_and_margin():
-    plan = plan_scan(paper_casing(), SC, PlanOptions(method='model'))
+    """The paper's model: Eq. 10 bounds at the paper's standoff (ring_standoff 'fixed')."""
+    plan = plan_scan(paper_casing(), SC, PlanOptions(method='model', ring_standoff='fixed'))
     g = [r.deflection_angle for r in plan.rings]
     assert np.allclose(np.degrees(g), [6.468, 6.795, 7.085], atol=2e-3)
     assert [r.postures for r in plan.rings] == [56, 53, 51]
     tighter = plan_scan(paper_casing(), SC,
-                        PlanOptions(method='model', deflection_margin=math.radians(1)))
+                        PlanOptions(method='model', ring_standoff='fixed',
+                                    deflection_margin=math.radians(1)))
     assert tighter.posture_count > plan.posture_count
 
 
@@ -260,7 +262,7 @@ def test_errors():
         plan_scan(cas, SC, PlanOptions(deflection_angles=(1.0, 1.0, 1.0)))
     with pytest.raises(PlanningError, match='does not fit inside'):
         plan_scan(ConeCasing(0.25, 0.5, 0.1, 0.004), SC,
-                  PlanOptions(method='model', surfaces='inner'))
+                  PlanOptions(method='model', surfaces='inner', ring_standoff='fixed'))
     with pytest.raises(PlanningError, match='speed must be in'):
         plan_scan(cas, SC, PlanOptions(speed=0.0))
     with pytest.raises(PlanningError, match='paper table must be 3 or 4'):
@@ -271,7 +273,8 @@ def test_errors():
 
 def test_scanner_changes_ring_layout():
     narrow = ScannerModel(field_height=0.15)
-    plan = plan_scan(paper_casing(False), narrow, PlanOptions(method='model'))
+    plan = plan_scan(paper_casing(False), narrow,
+                     PlanOptions(method='model', ring_standoff='fixed'))
     assert len(plan.rings) == math.ceil(0.6 / math.cos(BETA) / 0.15)
 
 

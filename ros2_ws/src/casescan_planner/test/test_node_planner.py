@@ -65,7 +65,7 @@ def _bad_requests(tmp_path):
         (dict(deflection_angles=[0.1, 0.1]), 'one deflection angle per ring'),
         (dict(deflection_angles=[0.0, 0.1, 0.1]), 'deflection_angles must each be in'),
         (dict(deflection_angles=[math.radians(60)] * 3), 'laser field leaves'),
-        (dict(method='model', deflection_margin=0.2), 'leaves less than 0.5 deg'),
+        (dict(method='model', deflection_margin=0.45), 'leaves less than 0.5 deg'),
         (dict(casing__bottom_radius=0.25, surfaces='inner'), 'does not fit inside'),
     ]
 

@@ -106,7 +106,9 @@ def plane_distance(origins: np.ndarray, directions: np.ndarray, z: float) -> np.
 
 
 def _ring_surface(plan: 'ScanPlan', ring: 'Ring') -> Tuple[str, float, float]:
-    """The surface a ring is checked against: ``('cone', r0, slope)`` or ``('plane', z, 0)``.
+    """Return the surface a ring is checked against: ``('cone', r0, slope)`` or a plane.
+
+    A plane is ``('plane', z, 0)``.
 
     Rings of a wall profile (``ring.segment >= 0``) are checked against their own segment,
     extended beyond its ends (the cone or cylinder of the segment, or the plane of a face);

@@ -317,7 +317,7 @@ class Waypoint:
 def transit(meridian: Meridian, pa: np.ndarray, qa: np.ndarray, back_a: np.ndarray,
             pb: np.ndarray, qb: np.ndarray, back_b: np.ndarray, top: float,
             outside_radius: float) -> Optional[List[Waypoint]]:
-    """A collision-free way from the end pose of one ring to the start pose of the next.
+    """Find a collision-free way from the end pose of one ring to the start of the next.
 
     Both poses lie in the meridian plane at azimuth 0 (every ring starts and ends at its
     tangent point on the ``+x`` axis), so the way is planned in that plane. Candidates, the

@@ -394,7 +394,7 @@ def ring_specs(casing: Casing, scanner: ScannerModel, options: PlanOptions
 
 def design_settings(options: PlanOptions, margin: float = 0.0,
                     fixed_standoffs: Sequence[Tuple[str, float]] = ()) -> DesignSettings:
-    """The ring-design settings of plan options (:mod:`.ring_design`).
+    """Return the ring-design settings of plan options (:mod:`.ring_design`).
 
     :param options: plan options.
     :param margin: deflection margin of the method, rad.
@@ -481,7 +481,7 @@ def uses_sections(casing: Casing, options: PlanOptions) -> bool:
 
 
 def _profile_of(casing: Casing) -> WallProfile:
-    """The wall profile of a casing.
+    """Return the wall profile of a casing.
 
     :raises PlanningError: if the casing has none.
     """

@@ -216,7 +216,7 @@ class DesignSettings:
 
 def standoff_limits(scanner: ScannerModel, requested: Tuple[float, float] = (0.0, 0.0)
                     ) -> Tuple[float, float]:
-    """The standoff range of the ring design (module docstring), m.
+    """Return the standoff range of the ring design (module docstring), m.
 
     :param scanner: scanner model.
     :param requested: ``(lo, hi)``; a 0 takes the derived end.
@@ -254,7 +254,7 @@ def _frame(view: Tuple[float, float], phi: float) -> np.ndarray:
 
 def ring_test_poses(scanner_point: Tuple[float, float], view: Tuple[float, float], n: int
                     ) -> Tuple[np.ndarray, np.ndarray]:
-    """The tangent pose and the first vertex pose of a ring (for clearance tests).
+    """Return the tangent pose and the first vertex pose of a ring (clearance tests).
 
     :param scanner_point: ``(rho, z_s)`` of the scanner at the tangent point, m.
     :param view: viewing direction ``(d_r, d_z)``.
@@ -506,7 +506,7 @@ class RingDesigner:
         return best
 
     def _why(self, seg: ProfileSegment, s: float) -> str:
-        """The constraint that fails at a ring centre for every standoff."""
+        """Return why no standoff is feasible at a ring centre (the failing constraint)."""
         _, R = self._ring_geometry(seg, min(max(s, 0.0), seg.length))
         need = self.aw_lo * math.cos(seg.beta) + self.settings.min_inner_path_radius
         if seg.wall == 'inner' and R < need:
@@ -516,6 +516,12 @@ class RingDesigner:
                     f'{self.settings.min_inner_path_radius} m)')
         grid = np.linspace(self.aw_lo, self.aw_hi, 41)
         ev = self.evaluate(seg, s, grid)
+        g = ev['gamma'][np.isfinite(ev['gamma'])]
+        margin = self.settings.margin
+        if g.size and np.all(g - margin < MIN_GAMMA):
+            return (f'the deflection margin {math.degrees(margin):.3f} deg leaves less than '
+                    f'0.5 deg (gamma_max is at most {math.degrees(float(g.max())):.3f} deg '
+                    'there)')
         for name in ('band', 'radius', 'body', 'sight', 'density'):
             if name in ev and not ev[name].any():
                 return WHY[name]
@@ -679,7 +685,7 @@ class RingDesigner:
 
 
 def _at(scanner: ScannerModel, standoff: float) -> ScannerModel:
-    """The scanner model viewing from ``standoff`` (band checks use only the band)."""
+    """Return the scanner model viewing from ``standoff`` (for the band checks)."""
     from dataclasses import replace
     if scanner.standoff_min < standoff < scanner.standoff_max:
         return replace(scanner, standoff=float(standoff))

@@ -106,8 +106,9 @@ class ScannerBody:
 
     def __post_init__(self) -> None:
         """Validate the size."""
-        if len(self.size) != 3 or not all(isinstance(v, (int, float)) and math.isfinite(v)
-                                           and 0.0 < v <= 5.0 for v in self.size):
+        ok = len(self.size) == 3 and all(isinstance(v, (int, float)) and math.isfinite(v)
+                                         and 0.0 < v <= 5.0 for v in self.size)
+        if not ok:
             raise ScannerError(f'scanner body size must be three lengths in (0, 5] m, got '
                                f'{self.size!r}')
 
