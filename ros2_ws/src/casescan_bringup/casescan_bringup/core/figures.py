@@ -18,6 +18,7 @@ from matplotlib.colors import ListedColormap  # noqa: E402
 
 from .coverage import WallCoverage  # noqa: E402
 from .design import DesignCasing  # noqa: E402
+from .surfaces import SectionReport  # noqa: E402
 from .thickness import ThicknessMap  # noqa: E402
 
 DPI = 110
@@ -189,3 +190,42 @@ def image_stats(path: Path) -> dict[str, Any]:
     return {'width': int(img.shape[1]), 'height': int(img.shape[0]), 'std': float(grey.std()),
             'colours': int(len(np.unique(rgb, axis=0))),
             'non_white': float((grey < 0.98).mean())}
+
+
+def section_figure(path: Path, report: SectionReport) -> Path:
+    """Coverage per section and surface (bars) and wall-thickness errors per section.
+
+    :param path: PNG file to write.
+    :param report: the per-section report.
+    :returns: ``path``.
+    """
+    fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(13, 4.8), dpi=DPI)
+    names = list(report.sections)
+    rates = [100.0 * report.sections[n].rate for n in names]
+    planned = [100.0 * (report.sections[n].planned_rate or 0.0) for n in names]
+    y = np.arange(len(names))
+    ax0.barh(y + 0.2, rates, height=0.4, color='#5dade2', label='whole surface')
+    ax0.barh(y - 0.2, planned, height=0.4, color='#1e8449', label='planned part')
+    ax0.set_yticks(y, names, fontsize=8)
+    ax0.invert_yaxis()
+    ax0.set_xlim(0, 100)
+    ax0.axvline(99.5, color='k', lw=0.6, ls=':')
+    ax0.set_xlabel('reconstruction rate [%]')
+    ax0.set_title('coverage per section and surface')
+    ax0.legend(fontsize=8, loc='lower left')
+    data = [np.abs(t.deviation[np.isfinite(t.deviation) & ~t.edge]) * 1e6
+            for t in report.thickness]
+    if data and any(len(d) for d in data):
+        ax1.boxplot([d if len(d) else [np.nan] for d in data], vert=False,
+                    labels=[t.section for t in report.thickness], whis=(5, 95),
+                    showfliers=False)
+        ax1.axvline(15.0, color='r', lw=0.6, ls=':')
+        ax1.set_xlabel('|measured - design| thickness, off feature edges [µm] (5-95 %)')
+    else:
+        ax1.text(0.5, 0.5, 'no wall section with both walls measured', ha='center',
+                 transform=ax1.transAxes)
+    ax1.set_title('wall thickness error per section')
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return Path(path)

@@ -17,13 +17,14 @@ from typing import Any, Optional, Sequence
 
 import numpy as np
 
-from casescan_planner.core.kinds import SURFACES
+from casescan_planner.core.kinds import RING_SURFACES, SURFACES
 from casescan_planner.core.plan import ScanPlan
 
 from ..errors import ReportError
 from . import figures
 from .coverage import INNER, OUTER, STRAY, WallCoverage, classify_points, wall_coverage
 from .design import DesignCasing
+from .surfaces import SectionReport, design_surface_of, section_report
 from .thickness import ThicknessMap, wall_thickness
 
 
@@ -44,6 +45,20 @@ class SessionReport:
     summary: dict[str, Any]
     plan: Optional[ScanPlan] = None
     intensity: Optional[np.ndarray] = None
+    sections: Optional[SectionReport] = None
+
+
+def planned_per_section(casing: Any) -> bool:
+    """Whether a casing's report is made per section on its design surface.
+
+    A mesh casing (design surface: the mesh) or a section list (its profile) is; the paper's
+    parametric cone keeps its analytic walls and milled-feature map.
+
+    :param casing: the casing.
+    :returns: True for the per-section report.
+    """
+    from casescan_planner.core.casing import ConeCasing
+    return getattr(casing, 'profile', None) is not None and not isinstance(casing, ConeCasing)
 
 
 def build_report(points: np.ndarray, casing: DesignCasing, *, plan: Optional[ScanPlan] = None,
@@ -75,6 +90,10 @@ def build_report(points: np.ndarray, casing: DesignCasing, *, plan: Optional[Sca
     t0 = time.perf_counter()
     points = np.asarray(points, dtype=float).reshape(-1, 3)
     points = points[np.all(np.isfinite(points), axis=1)]
+    if planned_per_section(casing):
+        return _section_build(points, casing, plan=plan, status=status, io_events=io_events,
+                              spacing=spacing, tolerance=tolerance, cell=cell, extra=extra,
+                              t0=t0)
     labels = classify_points(points, casing)
     walls: dict[str, WallCoverage] = {}
     for surface in surfaces:
@@ -86,14 +105,7 @@ def build_report(points: np.ndarray, casing: DesignCasing, *, plan: Optional[Sca
         if len(outer_pts) and len(inner_pts) else None
     # the simulator goes on publishing idle status (state 0) after a goal: the execution's
     # figures are those of its last non-idle status
-    running = [s for s in status if s.get('state', 0) != 0]
-    last = running[-1] if running else (status[-1] if status else {})
-    timing = {
-        'planned_s': plan.estimated_duration if plan else None,
-        'simulated_s': max((s['sim_time'] for s in status), default=None),
-    }
-    if timing['planned_s'] and timing['simulated_s']:
-        timing['simulated_over_planned'] = timing['simulated_s'] / timing['planned_s']
+    timing, sim = _timing(plan, status)
     summary: dict[str, Any] = {
         'parameters': {'spacing_m': spacing, 'tolerance_m': tolerance, 'cell_m': cell},
         'casing': {'height_m': casing.height, 'cone_angle_rad': casing.cone_angle,
@@ -104,24 +116,84 @@ def build_report(points: np.ndarray, casing: DesignCasing, *, plan: Optional[Sca
         'coverage': {s: w.summary() for s, w in walls.items()},
         'thickness': tmap.summary() if tmap is not None else None,
         'timing': timing,
-        'simulation': {k: last.get(k) for k in ('tracking_losses', 'collisions', 'unreachable',
-                                                'state', 'message', 'pose_index',
-                                                'pose_count')},
+        'simulation': sim,
         'io': {'transitions': len(io_events),
                'faults': sum(1 for e in io_events if e.get('fault'))},
     }
     if plan is not None:
-        summary['plan'] = {
-            'method': plan.method, 'rings': len(plan.rings), 'poses': int(len(plan.positions)),
-            'postures': plan.posture_count, 'scan_length_m': plan.scan_length,
-            'rise_length_m': plan.rise_length, 'path_length_m': plan.path_length,
-            'estimated_duration_s': plan.estimated_duration,
-            'ring_list': [asdict(r) for r in plan.rings]}
+        summary['plan'] = _plan_summary(plan)
     if extra:
         summary.update(extra)
     summary['compute_time_s'] = time.perf_counter() - t0
     return SessionReport(casing=casing, points=points, labels=labels, walls=walls,
                          thickness=tmap, summary=summary, plan=plan)
+
+
+def _timing(plan: Optional[ScanPlan], status: Sequence[dict[str, Any]]
+            ) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Planned and simulated time, and the simulator's figures of its last run."""
+    # the simulator goes on publishing idle status (state 0) after a goal: the execution's
+    # figures are those of its last non-idle status
+    running = [s for s in status if s.get('state', 0) != 0]
+    last = running[-1] if running else (status[-1] if status else {})
+    timing = {
+        'planned_s': plan.estimated_duration if plan else None,
+        'simulated_s': max((s['sim_time'] for s in status), default=None),
+    }
+    if timing['planned_s'] and timing['simulated_s']:
+        timing['simulated_over_planned'] = timing['simulated_s'] / timing['planned_s']
+    sim = {k: last.get(k) for k in ('tracking_losses', 'collisions', 'unreachable', 'state',
+                                    'message', 'pose_index', 'pose_count')}
+    return timing, sim
+
+
+def _plan_summary(plan: ScanPlan) -> dict[str, Any]:
+    """The plan's part of the summary."""
+    return {'method': plan.method, 'rings': len(plan.rings), 'poses': int(len(plan.positions)),
+            'postures': plan.posture_count, 'scan_length_m': plan.scan_length,
+            'rise_length_m': plan.rise_length, 'path_length_m': plan.path_length,
+            'estimated_duration_s': plan.estimated_duration,
+            'left_out': list(plan.left_out),
+            'ring_list': [asdict(r) for r in plan.rings]}
+
+
+def _section_build(points: np.ndarray, casing: Any, *, plan: Optional[ScanPlan],
+                   status: Sequence[dict[str, Any]], io_events: Sequence[dict],
+                   spacing: float, tolerance: float, cell: float,
+                   extra: Optional[dict[str, Any]], t0: float) -> SessionReport:
+    """:func:`build_report` of a casing planned per section (:mod:`.surfaces`)."""
+    design, thickness = design_surface_of(casing, spacing)
+    rep = section_report(points, design, plan=plan,
+                         scanner=plan.scanner if plan is not None else None,
+                         thickness=thickness, tolerance=tolerance, cell=cell)
+    sec = rep.summary()
+    timing, sim = _timing(plan, status)
+    prof = design.profile
+    labels = rep.labels if rep.labels is not None else np.full(len(points), -1)
+    walls_of = np.array([s.wall for s in prof.segments] + ['stray'])
+    point_walls = walls_of[np.where(labels >= 0, labels, len(prof.segments))]
+    summary: dict[str, Any] = {
+        'parameters': {'spacing_m': spacing, 'tolerance_m': tolerance, 'cell_m': cell},
+        'casing': {'name': str(getattr(casing, 'name', '')), 'height_m': prof.height,
+                   'model': type(casing).__name__,
+                   'sections': [s.describe(prof) for s in prof.sections],
+                   'file': str(getattr(casing, 'path', '') or '')},
+        'points': {'total': int(len(points)),
+                   **{w: int(np.sum(point_walls == w)) for w in ('outer', 'inner', 'face')},
+                   'stray': int(np.sum(labels < 0))},
+        **sec,
+        'timing': timing,
+        'simulation': sim,
+        'io': {'transitions': len(io_events),
+               'faults': sum(1 for e in io_events if e.get('fault'))},
+    }
+    if plan is not None:
+        summary['plan'] = _plan_summary(plan)
+    if extra:
+        summary.update(extra)
+    summary['compute_time_s'] = time.perf_counter() - t0
+    return SessionReport(casing=casing, points=points, labels=labels, walls={},
+                         thickness=None, summary=summary, plan=plan, sections=rep)
 
 
 def write_ply(path: Path, points: np.ndarray, intensity: Optional[np.ndarray] = None) -> Path:
@@ -168,10 +240,13 @@ def summary_rows(summary: dict[str, Any]) -> list[tuple[str, str]]:
         ('simulated time', _fmt(timing.get('simulated_s'), 1, 1, ' s')),
         ('points', str(summary.get('points', {}).get('total', 0))),
     ]
-    for s in SURFACES:
+    for s in RING_SURFACES:
         if s in cov:
-            rows.append((f'reconstruction rate {s}',
-                         _fmt(cov[s]['reconstruction_rate'], 100, 2, ' %')))
+            text = _fmt(cov[s]['reconstruction_rate'], 100, 2, ' %')
+            if cov[s].get('planned_rate') is not None:
+                text += f" (planned part {_fmt(cov[s]['planned_rate'], 100, 2, ' %')})"
+            rows.append((f'reconstruction rate {s}' + (' faces' if s == 'face' else ''),
+                         text))
     rows += [
         ('thickness error mean / p95 / max', ' / '.join(
             _fmt(th.get(k), 1e6, 1, ' µm') for k in ('mean_m', 'p95_abs_m', 'max_abs_m'))),
@@ -188,6 +263,31 @@ def markdown(summary: dict[str, Any], figure_names: Sequence[str]) -> str:
         lines += [f"Bag: `{summary['bag'].get('path')}`", '']
     lines += ['| quantity | value |', '|---|---|']
     lines += [f'| {k} | {v} |' for k, v in summary_rows(summary)]
+    if 'design_surface' in summary:
+        lines += _section_lines(summary)
+    else:
+        lines += _cone_lines(summary)
+    t = summary['timing']
+    lines += ['', '## Time', '', f"Planned (Eq. 18): {_fmt(t.get('planned_s'), 1, 2, ' s')}; "
+              f"simulated: {_fmt(t.get('simulated_s'), 1, 2, ' s')}."]
+    if summary.get('bag'):
+        b = summary['bag']
+        lines += ['', '## Bag', '', '| topic | messages |', '|---|---|']
+        lines += [f'| {k} | {v} |' for k, v in sorted(b.get('topic_counts', {}).items())]
+        if b.get('malformed_clouds'):
+            lines += ['', f"Malformed point clouds skipped: {b['malformed_clouds']}."]
+        if b.get('recovered'):
+            lines += ['', 'The bag was not closed (recorder killed) and was recovered; '
+                      f"{b.get('recovery_lost_bytes', 0)} bytes after the last flushed chunk "
+                      'were lost.']
+    lines += _session_lines(summary)
+    lines += ['', '## Figures', ''] + [f'![{n}]({n})' for n in figure_names]
+    return '\n'.join(lines) + '\n'
+
+
+def _cone_lines(summary: dict[str, Any]) -> list[str]:
+    """Return the coverage and thickness lines of the paper cone's report."""
+    lines: list[str] = []
     p = summary['parameters']
     lines += ['', '## Coverage', '',
               f"Fraction of the design surface sampled every {p['spacing_m'] * 1e3:g} mm that "
@@ -221,22 +321,41 @@ def markdown(summary: dict[str, Any], figure_names: Sequence[str]) -> str:
                          f"{_fmt(st['max_abs_m'], 1e6, 2)} |")
     else:
         lines.append('Not computed: the outer or the inner wall has no points.')
-    t = summary['timing']
-    lines += ['', '## Time', '', f"Planned (Eq. 18): {_fmt(t.get('planned_s'), 1, 2, ' s')}; "
-              f"simulated: {_fmt(t.get('simulated_s'), 1, 2, ' s')}."]
-    if summary.get('bag'):
-        b = summary['bag']
-        lines += ['', '## Bag', '', '| topic | messages |', '|---|---|']
-        lines += [f'| {k} | {v} |' for k, v in sorted(b.get('topic_counts', {}).items())]
-        if b.get('malformed_clouds'):
-            lines += ['', f"Malformed point clouds skipped: {b['malformed_clouds']}."]
-        if b.get('recovered'):
-            lines += ['', 'The bag was not closed (recorder killed) and was recovered; '
-                      f"{b.get('recovery_lost_bytes', 0)} bytes after the last flushed chunk "
-                      'were lost.']
-    lines += _session_lines(summary)
-    lines += ['', '## Figures', ''] + [f'![{n}]({n})' for n in figure_names]
-    return '\n'.join(lines) + '\n'
+    return lines
+
+
+def _section_lines(summary: dict[str, Any]) -> list[str]:
+    """Return the coverage and thickness lines of a casing planned per section."""
+    p = summary['parameters']
+    ds = summary['design_surface']
+    lines = ['', '## Coverage', '',
+             f"Design surface: the {'mesh' if ds['source'] == 'mesh' else 'wall profile'} "
+             f"sampled about every {p['spacing_m'] * 1e3:g} mm ({ds['samples']} samples; "
+             f"{ds['unlabelled_samples']} on feature side walls, not counted); a sample is "
+             f"covered with a measured point within {p['tolerance_m'] * 1e3:g} mm. The planned "
+             'part: the segments the plan has rings on, within their fields.', '',
+             '| surface | rate | planned part | samples | points |', '|---|---|---|---|---|']
+    for name, c in list(summary['coverage'].items()) + list(summary['sections'].items()):
+        pr = c.get('planned_rate')
+        lines.append(f"| {name} | {100 * c['reconstruction_rate']:.3f} % | "
+                     f"{'n/a' if pr is None else f'{100 * pr:.3f} %'} | {c['samples']} | "
+                     f"{c['points']} |")
+    if summary.get('left_out'):
+        lines += ['', 'Left out by the plan:', ''] + [f'- {t}' for t in summary['left_out']]
+    th = summary.get('thickness') or {}
+    lines += ['', '## Wall thickness', '',
+              'Per wall section, normal to its outer wall: measured (outer minus inner points '
+              'per 5 mm cell) against the design thickness there.', '',
+              '| section | nominal [mm] | cells | mean [µm] | std [µm] | p95 abs [µm] | '
+              'max abs [µm] |', '|---|---|---|---|---|---|---|']
+    for name, t in (th.get('sections') or {}).items():
+        st = t['off_feature_edges']
+        lines.append(f"| {name} | {t['nominal_m'] * 1e3:.3f} | {st['cells']} | "
+                     f"{_fmt(st['mean_m'], 1e6, 2)} | {_fmt(st['std_m'], 1e6, 2)} | "
+                     f"{_fmt(st['p95_abs_m'], 1e6, 2)} | {_fmt(st['max_abs_m'], 1e6, 2)} |")
+    if not th.get('sections'):
+        lines.append('Not computed: no wall section has points on both walls.')
+    return lines
 
 
 def _session_lines(summary: dict[str, Any]) -> list[str]:
@@ -270,10 +389,14 @@ def write_report(report: SessionReport, out_dir: Path, ply: bool = True) -> dict
     out.mkdir(parents=True, exist_ok=True)
     files: dict[str, Path] = {}
     t0 = time.perf_counter()
+    outline = report.sections.design.profile if report.sections is not None else report.casing
     if report.plan is not None and len(report.plan.positions):
         files['path_3d'] = figures.path_figure(out / 'path_3d.png', report.plan.positions,
                                                report.plan.ring_index, report.plan.trigger,
-                                               report.casing)
+                                               outline)
+    if report.sections is not None:
+        files['section_coverage'] = figures.section_figure(out / 'section_coverage.png',
+                                                           report.sections)
     if report.walls:
         files['coverage'] = figures.coverage_figure(out / 'coverage.png',
                                                     list(report.walls.values()))
