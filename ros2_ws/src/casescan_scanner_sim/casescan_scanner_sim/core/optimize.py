@@ -296,9 +296,10 @@ def _apply_flips(plan: planmod.ScanPlan, sectors: Dict[int, RingSectors]) -> np.
 def _build(casing: Any, scanner: ScannerModel, options: planmod.PlanOptions,
            specs: List[planmod.RingSpec], gammas: List[float], bounds: List[float],
            sectors: Dict[int, RingSectors], cell: CellCheck,
-           standoffs: Optional[List[float]] = None) -> planmod.ScanPlan:
+           standoffs: Optional[List[float]] = None,
+           left_out: Tuple[str, ...] = ()) -> planmod.ScanPlan:
     plan = planmod.assemble_plan(casing, scanner, options, specs, gammas, bounds, METHOD,
-                                 standoffs=standoffs)
+                                 standoffs=standoffs, left_out=left_out)
     yaw = _assign_yaw(plan, sectors, cell)
     quat = _apply_flips(plan, sectors)
     turns = int(np.count_nonzero(np.abs(np.diff(yaw)) > 1e-9))
@@ -325,15 +326,23 @@ def optimize_plan(casing: Any, scanner: ScannerModel, cell: CellCheck,
     """
     options = replace(options or planmod.PlanOptions(surfaces='both'), method=METHOD)
     opts = opts or OptimizeOptions()
-    specs, _ = planmod.ring_specs(casing, scanner, options)
-    _ring_scanners(specs, scanner, opts)            # bad options raise, no fallback
-    candidates = [opts]
-    if opts.standoff_fallback and (opts.standoff_outer or opts.standoff_inner):
-        candidates.append(replace(opts, standoff_outer=0.0, standoff_inner=0.0))
-    for k, cand in enumerate(candidates):
+    sections = planmod.uses_sections(casing, options)
+    specs: List[planmod.RingSpec] = []
+    if not sections:
+        specs, _ = planmod.ring_specs(casing, scanner, options)
+        _ring_scanners(specs, scanner, opts)            # bad options raise, no fallback
+    candidates = [(options, opts)]
+    if opts.standoff_fallback and (opts.standoff_outer or opts.standoff_inner or sections):
+        # the scanner's standoff on every ring (sections: the paper's fixed rings)
+        candidates.append((replace(options, ring_standoff='fixed') if sections else options,
+                           replace(opts, standoff_outer=0.0, standoff_inner=0.0)))
+    for k, (cand_options, cand) in enumerate(candidates):
         last = k == len(candidates) - 1
         try:
-            plan, rep = _plan_standoffs(casing, scanner, options, cand, cell, specs)
+            if sections:
+                plan, rep = _plan_sections(casing, scanner, cand_options, cand, cell)
+            else:
+                plan, rep = _plan_standoffs(casing, scanner, options, cand, cell, specs)
         except PlanningError:
             if last:
                 raise
@@ -390,6 +399,76 @@ def _plan_standoffs(casing: Any, scanner: ScannerModel, options: planmod.PlanOpt
     return best[1], best[2]
 
 
+def _plan_sections(casing: Any, scanner: ScannerModel, options: planmod.PlanOptions,
+                   opts: OptimizeOptions, cell: CellCheck
+                   ) -> Tuple[planmod.ScanPlan, OptimizeReport]:
+    """:func:`_plan_standoffs` for rings per section of a wall profile.
+
+    The rings come from the ring design (:func:`casescan_planner.core.plan.
+    section_ring_specs`; ``standoff_outer`` / ``standoff_inner`` fix a wall's standoff,
+    ``gamma_margin`` is its deflection margin). A ring the cell cannot present (no
+    presentation window) or whose poses still fail the verification after the rounds is
+    left out by section name with the reason, and the rest is planned again without it.
+
+    :returns: ``(plan, report)``.
+    :raises PlanningError: when no ring is left.
+    """
+    fixed = (('outer', float(opts.standoff_outer)), ('inner', float(opts.standoff_inner)))
+    specs, left = planmod.section_ring_specs(casing, scanner, options,
+                                             margin=opts.gamma_margin, fixed_standoffs=fixed)
+    left_out = [lo.describe() for lo in left]
+    where = f'the cell {cell.name!r}' if cell.name else 'the cell'
+    for _ in range(3):
+        keep, windows = [], []
+        for spec in specs:
+            sc = planmod.scanner_at_standoff(scanner, spec.standoff, f'{spec.section} ring')
+            g = _ring_gammas([spec], [spec.gamma_max], opts)[0]
+            window, flip = presentation_window(spec, g, 0.0, sc, cell, opts)
+            if window is None:
+                left_out.append(_ring_left_out(spec, f'no presentation azimuth in {where}: '
+                                                     'the robot does not reach it without '
+                                                     'contact while the tracker sees the '
+                                                     'scanner'))
+                continue
+            keep.append(spec)
+            windows.append((window, flip))
+        specs = keep
+        if not specs:
+            raise PlanningError('optimized: nothing of the casing can be scanned in the cell: '
+                                + '; '.join(left_out))
+        bounds = [s.gamma_max for s in specs]
+        gammas = _ring_gammas(specs, bounds, opts)
+        best: Optional[Tuple[float, planmod.ScanPlan, OptimizeReport]] = None
+        for mode in opts.sector_modes:
+            rep = OptimizeReport(standoffs=[s.standoff for s in specs])
+            plan = _optimize_mode(casing, scanner, options, opts, cell, specs, gammas,
+                                  bounds, windows, mode, rep, None, tuple(left_out))
+            duration = cell.program_duration(plan)
+            key = (0 if rep.verified else 1, duration)
+            if best is None or key < (0 if best[2].verified else 1, best[0]):
+                best = (duration, plan, rep)
+        assert best is not None
+        _, plan, rep = best
+        if rep.verified:
+            return plan, rep
+        bad = sorted({int(plan.ring_index[i]) for i, _ in rep.failures})
+        why = {int(plan.ring_index[i]): reason for i, reason in rep.failures}
+        for r in bad:
+            left_out.append(_ring_left_out(specs[r], f'it fails in {where} ({why[r]})'))
+        specs = [s for k, s in enumerate(specs) if k not in bad]
+        if not specs:
+            raise PlanningError('optimized: nothing of the casing can be scanned in the cell: '
+                                + '; '.join(left_out))
+    return plan, rep
+
+
+def _ring_left_out(spec: planmod.RingSpec, reason: str) -> str:
+    """The left-out line of one ring of a section."""
+    what = 'face' if spec.surface == 'face' else f'{spec.surface} wall'
+    return (f'{spec.section} ({what}, ring at z {spec.height:.3f} m, r {spec.radius:.3f} m) '
+            f'left out: {reason}')
+
+
 def _ring_scanners(specs: List[planmod.RingSpec], scanner: ScannerModel,
                    opts: OptimizeOptions) -> List[ScannerModel]:
     """Scanner model per ring with the ring's standoff (``standoff_outer`` / ``_inner``).
@@ -432,15 +511,16 @@ def _optimize_mode(casing: Any, scanner: ScannerModel, options: planmod.PlanOpti
                    opts: OptimizeOptions, cell: CellCheck, specs: List[planmod.RingSpec],
                    gammas: List[float], bounds: List[float],
                    windows: List[Tuple[Tuple[float, float], bool]], mode: str,
-                   report: OptimizeReport, standoffs: Optional[List[float]] = None
-                   ) -> planmod.ScanPlan:
+                   report: OptimizeReport, standoffs: Optional[List[float]] = None,
+                   left_out: Tuple[str, ...] = ()) -> planmod.ScanPlan:
     """Sector the rings in one mode, build, verify and narrow failing windows."""
     sectors: Dict[int, RingSectors] = {}
     for k, ((window, flip), g) in enumerate(zip(windows, gammas)):
         n = planmod.ceil_count(2.0 * math.pi / g)
         per, count = _sector_plan(n, window, opts, mode)
         sectors[k] = RingSectors(k, specs[k].surface, window, per, count, flip)
-    plan = _build(casing, scanner, options, specs, gammas, bounds, sectors, cell, standoffs)
+    plan = _build(casing, scanner, options, specs, gammas, bounds, sectors, cell, standoffs,
+                  left_out)
     for it in range(1, opts.iterations + 1):
         report.iterations = it
         check = cell.verify_plan(plan, opts.sample_step)
@@ -459,7 +539,7 @@ def _optimize_mode(casing: Any, scanner: ScannerModel, options: planmod.PlanOpti
                                       (lo, hi + 2.0 * opts.window_margin), opts, mode)
             sectors[r] = replace(sec, window=(lo, hi), sides_per_sector=per, sectors=count)
         plan = _build(casing, scanner, options, specs, gammas, bounds, sectors, cell,
-                      standoffs)
+                      standoffs, left_out)
     report.rings = [sectors[k] for k in sorted(sectors)]
     report.positioner_turns = int(np.count_nonzero(np.abs(np.diff(plan.positioner_yaw))
                                                    > 1e-9))
