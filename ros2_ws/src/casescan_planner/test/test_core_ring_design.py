@@ -317,6 +317,9 @@ def test_refusals_name_the_section():
         plan_scan(flanged, SC, PlanOptions(method='model', ring_standoff='best'))
     with pytest.raises(PlanningError, match='nothing of the casing can be scanned'):
         plan_scan(ConeCasing(0.15, 0.3, 0.05, 0.004), SC,
+                  PlanOptions(method='model', surfaces='inner', ring_standoff='optimal'))
+    with pytest.raises(PlanningError, match='the scanner does not fit inside'):
+        plan_scan(ConeCasing(0.15, 0.3, 0.05, 0.004), SC,     # 'auto': the paper's rings
                   PlanOptions(method='model', surfaces='inner'))
 
 
@@ -324,7 +327,10 @@ def test_paper_casing_optimal_rings_are_valid_and_faster():
     casing = paper_casing(False)
     fixed = plan_scan(casing, SC, PlanOptions(method='model', surfaces='both',
                                               ring_standoff='fixed'))
-    best = plan_scan(casing, SC, PlanOptions(method='model', surfaces='both'))
+    auto = plan_scan(casing, SC, PlanOptions(method='model', surfaces='both'))
+    assert np.array_equal(auto.positions, fixed.positions)   # 'auto': the paper's rings
+    best = plan_scan(casing, SC, PlanOptions(method='model', surfaces='both',
+                                             ring_standoff='optimal'))
     assert check_band(best).ok
     assert best.estimated_duration < fixed.estimated_duration
     assert all(r.segment >= 0 and r.section == 'section 1' for r in best.rings)

@@ -58,7 +58,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from casescan_planner.core.cell_check import CellCheck
 
 #: Values of ``PlanOptions.ring_standoff``.
-RING_STANDOFF_CHOICES = ('optimal', 'fixed')
+RING_STANDOFF_CHOICES = ('auto', 'optimal', 'fixed')
 
 #: The paper's deflection angles (deg) of Tables 3 (before compensation) and 4 (after).
 PAPER_GAMMAS_DEG = {3: (5.8, 6.2, 6.7), 4: (5.5, 6.0, 6.5)}
@@ -91,8 +91,10 @@ class PlanOptions:
         inside the standoff band (:func:`casescan_planner.core.check.check_band`).
     :param ring_standoff: methods ``'model'`` and ``'optimized'``: ``'optimal'`` (each
         ring's standoff and the ring pitch of each section chosen for the shortest Eq. 18
-        time, :mod:`.ring_design`) or ``'fixed'`` (the scanner's standoff and Eq. 11 rings,
-        the paper's model; single-cone casings without faces keep the paper's layout).
+        time, :mod:`.ring_design`), ``'fixed'`` (the scanner's standoff and Eq. 11 rings,
+        the paper's model; single-cone casings without faces keep the paper's layout) or
+        ``'auto'`` (``'fixed'`` for the paper's parametric cone without faces, so its
+        plans and results stay the paper's; ``'optimal'`` for everything else).
     :param standoff_range: ``(lo, hi)`` standoffs the ring design may use, m; 0 = derived
         from the scanner (:func:`.ring_design.standoff_limits`).
     :param ring_overlap: fraction of the field height that neighbouring rings of a section
@@ -118,7 +120,7 @@ class PlanOptions:
     transfer_clearance: float = 0.25
     min_inner_path_radius: float = 0.05
     check_band: bool = True
-    ring_standoff: str = 'optimal'
+    ring_standoff: str = 'auto'
     standoff_range: Tuple[float, float] = (0.0, 0.0)
     ring_overlap: float = 0.1
     min_point_density: float = 2.3e6
@@ -402,7 +404,8 @@ def design_settings(options: PlanOptions, margin: float = 0.0,
     :returns: the settings.
     """
     walls, faces = planned_surfaces(options.surfaces)
-    return DesignSettings(walls=walls, faces=faces, mode=options.ring_standoff,
+    mode = 'fixed' if options.ring_standoff == 'fixed' else 'optimal'
+    return DesignSettings(walls=walls, faces=faces, mode=mode,
                           standoff_range=tuple(options.standoff_range),
                           fixed_standoffs=tuple((w, float(a)) for w, a in fixed_standoffs
                                                 if a),
@@ -476,7 +479,7 @@ def uses_sections(casing: Casing, options: PlanOptions) -> bool:
     :returns: True for the ring design per section.
     """
     walls, faces = planned_surfaces(options.surfaces)
-    return not (isinstance(casing, ConeCasing) and options.ring_standoff == 'fixed'
+    return not (isinstance(casing, ConeCasing) and options.ring_standoff in ('fixed', 'auto')
                 and not faces)
 
 
