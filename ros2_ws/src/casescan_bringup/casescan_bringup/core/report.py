@@ -148,7 +148,7 @@ def _timing(plan: Optional[ScanPlan], status: Sequence[dict[str, Any]]
 
 
 def _plan_summary(plan: ScanPlan) -> dict[str, Any]:
-    """The plan's part of the summary."""
+    """Return the plan's part of the summary."""
     return {'method': plan.method, 'rings': len(plan.rings), 'poses': int(len(plan.positions)),
             'postures': plan.posture_count, 'scan_length_m': plan.scan_length,
             'rise_length_m': plan.rise_length, 'path_length_m': plan.path_length,

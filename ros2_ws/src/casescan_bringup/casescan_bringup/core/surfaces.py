@@ -176,7 +176,7 @@ def label_triangles(mesh: trimesh.Trimesh, profile: WallProfile) -> np.ndarray:
 
 
 def planned_mask(design: DesignSurface, plan: Any, scanner: Any) -> np.ndarray:
-    """Samples the plan's rings are meant to cover.
+    """Return the samples the plan's rings are meant to cover.
 
     A wall segment is planned within the field of its rings (``[s - h / 2, s + h / 2]``
     along the generatrix around each ring's field centre, ``h`` the field height at the
@@ -511,7 +511,7 @@ def section_report(points: np.ndarray, design: DesignSurface, *, plan: Any = Non
 
 
 def design_surface_of(casing: Any, spacing: float) -> Tuple[DesignSurface, DesignThickness]:
-    """The design surface and design thickness of a casing planned per section.
+    """Return the design surface and design thickness of a casing planned per section.
 
     A mesh casing's design surface is its mesh (thickness through the mesh), a section
     list's its profile (thickness in the section polygon).

@@ -463,7 +463,7 @@ def _plan_sections(casing: Any, scanner: ScannerModel, options: planmod.PlanOpti
 
 
 def _ring_left_out(spec: planmod.RingSpec, reason: str) -> str:
-    """The left-out line of one ring of a section."""
+    """Return the left-out line of one ring of a section."""
     what = 'face' if spec.surface == 'face' else f'{spec.surface} wall'
     return (f'{spec.section} ({what}, ring at z {spec.height:.3f} m, r {spec.radius:.3f} m) '
             f'left out: {reason}')
