@@ -36,7 +36,7 @@ from typing import Any, Optional, Sequence
 from casescan_common.core.processes import parent_death_signal
 from casescan_common.core.ros_args import ros_args
 from casescan_common.executables import ExecutableNotFound, executable_path
-from casescan_planner.core.kinds import SURFACE_CHOICES
+from casescan_planner.core.kinds import PLAN_SURFACE_CHOICES
 from casescan_planner.core.methods import method_names
 
 from .conversions import plan_request
@@ -522,10 +522,14 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument('--point-rate', type=float, default=None, help='scanner points/s')
     p.add_argument('--time-scale', type=float, default=None,
                    help='0 = as fast as possible, 1 = real time, k = k x real time')
-    p.add_argument('--surfaces', choices=SURFACE_CHOICES, default=None)
+    p.add_argument('--surfaces', choices=PLAN_SURFACE_CHOICES, default=None,
+                   help='walls and faces to scan (faces, all: flange and end faces too)')
     p.add_argument('--method', choices=method_names(), default=None,
                    help='a registered planning method')
     p.add_argument('--casing', default=None, help='a casing of the config (small, paper)')
+    p.add_argument('--casing-mesh', type=Path, default=None, metavar='FILE',
+                   help='scan the part of this mesh (STL/OBJ/PLY, m or mm, any placement) or '
+                        'YAML section list; no other casing numbers needed')
     p.add_argument('--start-index', type=int, default=None, help='first pose to run')
     p.add_argument('--no-report', action='store_true', help='record only, no report')
     return p
@@ -538,7 +542,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         config = load_config(args.config or share_dir() / 'session.yaml', {
             'point_rate': args.point_rate, 'time_scale': args.time_scale,
             'surfaces': args.surfaces, 'method': args.method, 'casing': args.casing,
-            'start_index': args.start_index})
+            'start_index': args.start_index}, casing_mesh=args.casing_mesh)
     except BringupError as exc:
         print(f'session: error: {exc}', file=sys.stderr)
         return EXIT_FAILED

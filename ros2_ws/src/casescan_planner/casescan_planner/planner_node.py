@@ -45,7 +45,7 @@ from casescan_planner.conversions import (casing_from_msg, casing_msg_is_empty,
                                           scanner_msg_is_empty)
 from casescan_planner.core.casing import casing_from_parameters, casing_summary, paper_casing
 from casescan_planner.core.export import write_plan
-from casescan_planner.core.kinds import SURFACE_CHOICES
+from casescan_planner.core.kinds import PLAN_SURFACE_CHOICES
 from casescan_planner.core.method_options import MethodOptions, OptionSpec
 from casescan_planner.core.methods import (PlanMethod, get_method, method_names,
                                            method_parameter_specs)
@@ -98,8 +98,9 @@ PARAMETERS: Tuple[ParamSpec, ...] = (
     ParamSpec('plan.deflection_margin', 0.0, "Method 'model': margin below gamma_max, rad",
               (0.0, 30.0 * _DEG)),
     ParamSpec('plan.compensate_overlap', True, 'Repeated-area compensation (paper Eq. 16-17)'),
-    ParamSpec('plan.surfaces', 'both', "Walls to scan: 'outer', 'inner' or 'both'",
-              choices=SURFACE_CHOICES),
+    ParamSpec('plan.surfaces', 'both', "What to scan: 'outer', 'inner', 'both' walls, the "
+              "radial 'faces' (flanges, steps, end faces) or 'all' (both walls and the faces)",
+              choices=PLAN_SURFACE_CHOICES),
     ParamSpec('frame_id', 'workpiece', 'Frame of the plan (the workpiece frame)'),
     ParamSpec('export.rapid_file', '', 'Write the plan to this file on every replan (.mod '
               "RAPID, .csv, .json); '' = off"),

@@ -11,7 +11,7 @@ from typing import Any, Optional
 
 import yaml
 
-from casescan_planner.core.kinds import SURFACE_CHOICES
+from casescan_planner.core.kinds import PLAN_SURFACE_CHOICES
 from casescan_planner.core.methods import method_names
 from casescan_planner.core.scanner import paper_scanner
 
@@ -19,12 +19,22 @@ from ..errors import SessionError
 
 NODE_KEYS = ('planner', 'io', 'sim')
 
+#: Name of the casing entry that ``--casing-mesh FILE`` adds (:func:`load_config`).
+MESH_CASING = 'mesh'
 
-def load_config(path: Path, overrides: Optional[dict[str, Any]] = None) -> dict[str, Any]:
+#: Numbers of a parametric casing entry (a cone); an entry with a ``mesh_file`` needs none.
+CONE_KEYS = ('bottom_radius', 'height', 'cone_angle', 'wall_thickness')
+
+
+def load_config(path: Path, overrides: Optional[dict[str, Any]] = None,
+                casing_mesh: Optional[Path] = None) -> dict[str, Any]:
     """Read and validate the runner's YAML; apply ``overrides`` to its ``session`` section.
 
     :param path: the YAML file.
     :param overrides: session keys to replace (None values are ignored).
+    :param casing_mesh: a mesh (STL/OBJ/PLY) or YAML section list: added as the casing
+        entry :data:`MESH_CASING` with only its ``mesh_file`` and selected (the command
+        line's ``--casing-mesh``; it wins over ``overrides['casing']``).
     :returns: the whole configuration with a validated ``session`` section.
     :raises SessionError: when the file is missing, not YAML, or a value is out of range.
     """
@@ -41,6 +51,11 @@ def load_config(path: Path, overrides: Optional[dict[str, Any]] = None) -> dict[
     for key, value in (overrides or {}).items():
         if value is not None:
             session[key] = value
+    if casing_mesh is not None:
+        casings = config.get('casings')
+        config['casings'] = dict(casings) if isinstance(casings, dict) else {}
+        config['casings'][MESH_CASING] = {'mesh_file': str(Path(casing_mesh).resolve())}
+        session['casing'] = MESH_CASING
     validate(config)
     return config
 
@@ -63,15 +78,28 @@ def validate(config: dict[str, Any]) -> None:
     if s.get('casing') not in casings:
         raise SessionError(f"casing must be one of {sorted(casings)}, got {s.get('casing')!r}")
     casing = casings[s['casing']]
-    for key in ('bottom_radius', 'height', 'cone_angle', 'wall_thickness'):
+    where = f'casings.{s["casing"]}'
+    if not isinstance(casing, dict):
+        raise SessionError(f'{where} must be a mapping (the cone numbers or a mesh_file), got '
+                           f'{casing!r}')
+    mesh = casing.get('mesh_file', '')
+    if not isinstance(mesh, str):
+        raise SessionError(f'{where}.mesh_file must be a file name, got {mesh!r}')
+    if mesh and not Path(mesh).is_file():
+        raise SessionError(f'{where}.mesh_file {mesh!r} is not a file: give the path of a mesh '
+                           '(STL, OBJ or PLY, m or mm) or of a YAML section list')
+    for key in CONE_KEYS:
+        if mesh and key not in casing:
+            continue                    # a mesh or section list needs no cone numbers
         v = casing.get(key)
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise SessionError(f'casings.{s["casing"]}.{key} must be a number, got {v!r}')
+            raise SessionError(f'{where}.{key} must be a number, got {v!r} (or give only a '
+                               'mesh_file)')
     if s.get('method') not in method_names():
         raise SessionError(f"method must be one of the registered planning methods "
                            f"{list(method_names())}, got {s.get('method')!r}")
-    if s.get('surfaces') not in SURFACE_CHOICES:
-        raise SessionError(f"surfaces must be one of {SURFACE_CHOICES}, got "
+    if s.get('surfaces') not in PLAN_SURFACE_CHOICES:
+        raise SessionError(f"surfaces must be one of {PLAN_SURFACE_CHOICES}, got "
                            f"{s.get('surfaces')!r}")
     _number(s, 'point_rate', 1.0, paper_scanner().point_rate)
     _number(s, 'time_scale', 0.0, 1000.0)
@@ -98,12 +126,16 @@ def validate(config: dict[str, Any]) -> None:
 
 
 def casing_parameters(config: dict[str, Any]) -> dict[str, Any]:
-    """Return the selected casing's CasingGeometry fields."""
+    """Return the selected casing's CasingGeometry fields.
+
+    A casing entry with a ``mesh_file`` and no cone numbers gives zeros for them: the planner
+    builds the casing from the file alone.
+    """
     c = config['casings'][config['session']['casing']]
-    return {'bottom_radius': float(c['bottom_radius']), 'height': float(c['height']),
-            'cone_angle': float(c['cone_angle']), 'wall_thickness': float(c['wall_thickness']),
-            'with_features': bool(c.get('with_features', False)),
-            'mesh_file': str(c.get('mesh_file', ''))}
+    out: dict[str, Any] = {key: float(c.get(key, 0.0)) for key in CONE_KEYS}
+    out['with_features'] = bool(c.get('with_features', False))
+    out['mesh_file'] = str(c.get('mesh_file', ''))
+    return out
 
 
 def progress_line(fraction: float, ring: int, rings: int, pose: int, poses: int, points: int,
