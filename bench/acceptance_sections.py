@@ -122,7 +122,7 @@ def run_part(key: str, method: str, point_rate: Optional[float], out: Path,
     return row
 
 
-def table(rows: Sequence[Dict[str, Any]]) -> str:
+def closing_table(rows: Sequence[Dict[str, Any]]) -> str:
     """Return the closing-note table (Markdown)."""
     lines = ['| part | casing | sections | rings | postures | planned [s] | simulated [s] | '
              'planning [s] | outer | inner | faces | thickness p95 [µm] | collisions | '
@@ -167,9 +167,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             print(f'{key}: FAILED after {time.perf_counter() - t:.0f} s: '
                   f'{type(exc).__name__}: {exc}', flush=True)
             continue
-        print(table(rows[-1:]).splitlines()[-1], flush=True)
+        print(closing_table(rows[-1:]).splitlines()[-1], flush=True)
         print(f'  left out: {rows[-1]["left_out"]}', flush=True)
-    text = table(rows)
+    text = closing_table(rows)
     (args.out / 'acceptance.md').write_text(text)
     print(text)
     return 1 if failed else 0
