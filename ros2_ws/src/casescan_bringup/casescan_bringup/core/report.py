@@ -105,7 +105,6 @@ def build_report(points: np.ndarray, casing: DesignCasing, *, plan: Optional[Sca
         if len(outer_pts) and len(inner_pts) else None
     # the simulator goes on publishing idle status (state 0) after a goal: the execution's
     # figures are those of its last non-idle status
-    timing, sim = _timing(plan, status)
     summary: dict[str, Any] = {
         'parameters': {'spacing_m': spacing, 'tolerance_m': tolerance, 'cell_m': cell},
         'casing': {'height_m': casing.height, 'cone_angle_rad': casing.cone_angle,
@@ -115,18 +114,26 @@ def build_report(points: np.ndarray, casing: DesignCasing, *, plan: Optional[Sca
                    'inner': int(len(inner_pts)), 'stray': int((labels == STRAY).sum())},
         'coverage': {s: w.summary() for s, w in walls.items()},
         'thickness': tmap.summary() if tmap is not None else None,
-        'timing': timing,
-        'simulation': sim,
-        'io': {'transitions': len(io_events),
-               'faults': sum(1 for e in io_events if e.get('fault'))},
     }
+    _finish_summary(summary, plan, status, io_events, extra, t0)
+    return SessionReport(casing=casing, points=points, labels=labels, walls=walls,
+                         thickness=tmap, summary=summary, plan=plan)
+
+
+def _finish_summary(summary: dict[str, Any], plan: Optional[ScanPlan],
+                    status: Sequence[dict[str, Any]], io_events: Sequence[dict],
+                    extra: Optional[dict[str, Any]], t0: float) -> None:
+    """Add the session's timing, simulator, I/O and plan entries and ``extra`` to a summary."""
+    timing, sim = _timing(plan, status)
+    summary['timing'] = timing
+    summary['simulation'] = sim
+    summary['io'] = {'transitions': len(io_events),
+                     'faults': sum(1 for e in io_events if e.get('fault'))}
     if plan is not None:
         summary['plan'] = _plan_summary(plan)
     if extra:
         summary.update(extra)
     summary['compute_time_s'] = time.perf_counter() - t0
-    return SessionReport(casing=casing, points=points, labels=labels, walls=walls,
-                         thickness=tmap, summary=summary, plan=plan)
 
 
 def _timing(plan: Optional[ScanPlan], status: Sequence[dict[str, Any]]
@@ -167,7 +174,6 @@ def _section_build(points: np.ndarray, casing: Any, *, plan: Optional[ScanPlan],
                          scanner=plan.scanner if plan is not None else None,
                          thickness=thickness, tolerance=tolerance, cell=cell)
     sec = rep.summary()
-    timing, sim = _timing(plan, status)
     prof = design.profile
     labels = rep.labels if rep.labels is not None else np.full(len(points), -1)
     walls_of = np.array([s.wall for s in prof.segments] + ['stray'])
@@ -182,16 +188,8 @@ def _section_build(points: np.ndarray, casing: Any, *, plan: Optional[ScanPlan],
                    **{w: int(np.sum(point_walls == w)) for w in ('outer', 'inner', 'face')},
                    'stray': int(np.sum(labels < 0))},
         **sec,
-        'timing': timing,
-        'simulation': sim,
-        'io': {'transitions': len(io_events),
-               'faults': sum(1 for e in io_events if e.get('fault'))},
     }
-    if plan is not None:
-        summary['plan'] = _plan_summary(plan)
-    if extra:
-        summary.update(extra)
-    summary['compute_time_s'] = time.perf_counter() - t0
+    _finish_summary(summary, plan, status, io_events, extra, t0)
     return SessionReport(casing=casing, points=points, labels=labels, walls={},
                          thickness=None, summary=summary, plan=plan, sections=rep)
 

@@ -40,6 +40,7 @@ from casescan_planner.core.profile import ProfileSegment, WallProfile
 from casescan_planner.core.wallthickness import MeshThickness, wall_points
 
 from ..errors import ReportError
+from .thickness import group_median as _group_median
 
 #: Normals of a triangle and its segment must agree within this angle.
 NORMAL_AGREEMENT = math.radians(45.0)
@@ -299,20 +300,6 @@ def _stats(values: np.ndarray) -> Dict[str, Any]:
     return {'cells': int(len(values)), 'mean_m': float(values.mean()),
             'std_m': float(values.std()), 'p95_abs_m': float(np.percentile(a, 95)),
             'max_abs_m': float(a.max())}
-
-
-def _group_median(keys: np.ndarray, values: np.ndarray, size: int) -> np.ndarray:
-    out = np.full(size, np.nan)
-    if len(keys) == 0:
-        return out
-    order = np.lexsort((values, keys))
-    k, v = keys[order], values[order]
-    starts = np.flatnonzero(np.r_[True, k[1:] != k[:-1]])
-    counts = np.diff(np.r_[starts, len(k)])
-    lo = starts + (counts - 1) // 2
-    hi = starts + counts // 2
-    out[k[starts]] = 0.5 * (v[lo] + v[hi])
-    return out
 
 
 DesignThickness = Any

@@ -19,7 +19,7 @@ from .coverage import cell_index, map_edges
 from .design import DesignCasing, thickness_at
 
 
-def _group_median(keys: np.ndarray, values: np.ndarray, size: int) -> np.ndarray:
+def group_median(keys: np.ndarray, values: np.ndarray, size: int) -> np.ndarray:
     """Median of ``values`` per integer key in [0, size); NaN for absent keys (vectorised)."""
     out = np.full(size, np.nan)
     if len(keys) == 0:
@@ -118,9 +118,9 @@ def wall_thickness(outer: np.ndarray, inner: np.ndarray, casing: DesignCasing,
         # Radii referred to z at the cell's centre row would mix the slope in: remove it.
         z_centre = 0.5 * (z_edges[row] + z_edges[row + 1])
         r_ref = r - (pts[:, 2] - z_centre) * math.tan(casing.cone_angle)
-        medians.append(_group_median(key, r_ref, size))
+        medians.append(group_median(key, r_ref, size))
         t = thickness_at(casing, theta, pts[:, 2]) if len(pts) else np.zeros(0)
-        designs.append(_group_median(key, t, size))
+        designs.append(group_median(key, t, size))
         if len(pts):
             ranges = np.maximum(ranges, _group_range(key, t, size))
     measured = (medians[0] - medians[1]) * cos_b
