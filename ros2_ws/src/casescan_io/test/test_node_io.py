@@ -459,6 +459,7 @@ def test_unreachable_modbus_module_faults_within_the_watchdog(launch_node: Any,
         beat = ModbusBeat(module).start()
         assert ros_node.spin_until(lambda: io.state().robot_heartbeat_ok, 10.0), proc.output()
         assert io.call('arm', data=True).success and io.wait_state('ARMED')
+        port = module.port
         gone = time.time()
         module.stop()                 # the beats stop with it: nothing reaches the node
         beat.stop()
@@ -470,7 +471,8 @@ def test_unreachable_modbus_module_faults_within_the_watchdog(launch_node: Any,
     # watchdog timeout after that read: never later than `timeout` after the module went
     assert _stamp(fault) <= gone + timeout + 0.002, (_stamp(fault) - gone)
     assert _stamp(fault) - timeout >= beat.toggles[0] - 0.002
-    assert 'Modbus' in proc.output()  # the lost connection is logged
+    # the lost connection is logged, naming the module
+    assert f'Modbus module 127.0.0.1:{port}' in proc.output(), proc.output()[-2000:]
     assert proc.running()
     assert proc.stop(signal.SIGTERM) == 0
     assert 'Traceback' not in proc.output()
