@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
@@ -402,7 +403,8 @@ def options_from_request(request: object, current: PlanOptions) -> PlanOptions:
     also taken from ``current``), ``deflection_angles`` empty.
 
     :param request: ``casescan_msgs/srv/PlanScan.Request``.
-    :param current: the node's current options.
+    :param current: the node's current options (every field the request does not carry,
+        e.g. ``ring_standoff`` and ``max_postures``, is taken from them).
     :returns: options (not yet validated).
     """
     speed = float(request.speed)
@@ -412,16 +414,12 @@ def options_from_request(request: object, current: PlanOptions) -> PlanOptions:
         if adjust == 0.0:
             adjust = current.adjust_time
     angles = tuple(float(g) for g in request.deflection_angles) or current.deflection_angles
-    return PlanOptions(method=request.method or current.method,
-                       deflection_angles=angles,
-                       deflection_margin=float(request.deflection_margin),
-                       compensate_overlap=bool(request.compensate_overlap),
-                       surfaces=request.surfaces or current.surfaces,
-                       speed=speed, adjust_time=adjust,
-                       approach_distance=current.approach_distance,
-                       transfer_clearance=current.transfer_clearance,
-                       min_inner_path_radius=current.min_inner_path_radius,
-                       check_band=current.check_band)
+    return replace(current, method=request.method or current.method,
+                   deflection_angles=angles,
+                   deflection_margin=float(request.deflection_margin),
+                   compensate_overlap=bool(request.compensate_overlap),
+                   surfaces=request.surfaces or current.surfaces,
+                   speed=speed, adjust_time=adjust)
 
 
 def method_options_from_request(params: Sequence[Any]) -> Dict[str, Any]:

@@ -49,7 +49,7 @@ from casescan_planner.core.kinds import PLAN_SURFACE_CHOICES
 from casescan_planner.core.method_options import MethodOptions, OptionSpec
 from casescan_planner.core.methods import (PlanMethod, get_method, method_names,
                                            method_parameter_specs)
-from casescan_planner.core.plan import PlanOptions, ScanPlan, plan_scan
+from casescan_planner.core.plan import RING_STANDOFF_CHOICES, PlanOptions, ScanPlan, plan_scan
 from casescan_planner.core.scanner import ScannerModel, paper_scanner
 from casescan_planner.errors import PlannerError
 
@@ -101,6 +101,14 @@ PARAMETERS: Tuple[ParamSpec, ...] = (
     ParamSpec('plan.surfaces', 'both', "What to scan: 'outer', 'inner', 'both' walls, the "
               "radial 'faces' (flanges, steps, end faces) or 'all' (both walls and the faces)",
               choices=PLAN_SURFACE_CHOICES),
+    ParamSpec('plan.ring_standoff', _OPTIONS.ring_standoff,
+              "Methods 'model', 'optimized': 'optimal' (standoff and ring pitch per ring for "
+              "the shortest Eq. 18 time), 'fixed' (the scanner's standoff, Eq. 11 rings) or "
+              "'auto' (fixed for the paper's parametric cone, optimal otherwise)",
+              choices=RING_STANDOFF_CHOICES),
+    ParamSpec('plan.max_postures', _OPTIONS.max_postures,
+              'Refuse a plan needing more posture adjustments than this, naming the '
+              'sections that need them (0 = no limit)', (0, 1_000_000)),
     ParamSpec('frame_id', 'workpiece', 'Frame of the plan (the workpiece frame)'),
     ParamSpec('export.rapid_file', '', 'Write the plan to this file on every replan (.mod '
               "RAPID, .csv, .json); '' = off"),
@@ -169,7 +177,9 @@ def plan_from_values(values: Dict[str, Any]) -> ScanPlan:
                           compensate_overlap=bool(values['plan.compensate_overlap']),
                           surfaces=str(values['plan.surfaces']),
                           speed=float(values['motion.speed']),
-                          adjust_time=float(values['motion.adjust_time']))
+                          adjust_time=float(values['motion.adjust_time']),
+                          ring_standoff=str(values['plan.ring_standoff']),
+                          max_postures=int(values['plan.max_postures']))
     options.validate()
     plan = plan_scan(casing, scanner, options, options_of(get_method(options.method), values))
     if values.get('export.rapid_file'):

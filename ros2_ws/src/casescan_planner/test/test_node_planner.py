@@ -254,3 +254,54 @@ def test_method_options_as_parameters_and_requests(launch_node, ros_node):
     assert proc.running(), proc.output()
     assert proc.stop(signal.SIGTERM, 10.0) == 0, proc.output()
     assert 'Traceback' not in proc.output()
+
+
+def test_planner_node_plans_a_mesh_alone(launch_node, ros_node, tmp_path):
+    """Issue 14: ``casing.mesh_file`` alone (no cone numbers) plans every section and face."""
+    from casescan_msgs.msg import ScanPlan, ScanRing
+    from casescan_msgs.srv import PlanScan
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+
+    from casescan_planner.core.testparts import write_test_parts
+
+    mesh = write_test_parts(str(tmp_path), ['flanged_two_section'], spacing=0.01)[
+        'flanged_two_section']
+    proc = launch_node('casescan_planner', 'planner_node', namespace=NS,
+                       params={'casing.mesh_file': mesh, 'plan.method': 'model',
+                               'plan.surfaces': 'all'})
+    proc.wait_for_node(NS + '/casescan_planner', timeout=60.0)
+    node = ros_node.node
+    plans = []
+    node.create_subscription(ScanPlan, NS + '/scan_plan', plans.append, _qos())
+    assert ros_node.spin_until(lambda: plans, 180.0), proc.output()
+    plan = plans[-1]
+    assert plan.method == 'model'
+    assert plan.casing.mesh_file == mesh
+    surfaces = {r.surface for r in plan.rings}
+    assert surfaces == {ScanRing.SURFACE_OUTER, ScanRing.SURFACE_INNER, ScanRing.SURFACE_FACE}
+    assert all(r.section and r.segment >= 0 for r in plan.rings)
+    # the part stands on its bottom flange: left out by name, the rest planned
+    assert any(line.startswith('bottom flange') and 'stands on it' in line
+               for line in plan.left_out), list(plan.left_out)
+
+    # a request with only the mesh file (cone numbers 0) plans the same part
+    client = node.create_client(PlanScan, NS + '/plan_scan')
+    req = PlanScan.Request()
+    req.casing.mesh_file = mesh
+    req.casing.frame_id = 'workpiece'
+    res = ros_node.call(client, req, 180.0)
+    assert res.success, res.message
+    assert len(res.plan.rings) == len(plan.rings)
+
+    # a posture limit below what the part needs is refused naming the sections
+    set_client = node.create_client(SetParameters, NS + '/casescan_planner/set_parameters')
+    param = Parameter('plan.max_postures', value=50)
+    res = ros_node.call(set_client, SetParameters.Request(
+        parameters=[param.to_parameter_msg()]), 180.0)
+    assert not res.results[0].successful
+    assert 'plan.max_postures 50' in res.results[0].reason, res.results[0].reason
+    assert 'section' in res.results[0].reason
+    assert proc.running(), proc.output()
+    assert proc.stop(signal.SIGTERM, 10.0) == 0, proc.output()
+    assert 'Traceback' not in proc.output()
