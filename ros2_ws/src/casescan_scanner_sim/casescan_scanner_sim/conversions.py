@@ -211,8 +211,9 @@ class FrameSerializer:
     """Serialized per-frame messages of the simulator (CDR bytes for ``publish``).
 
     :param frame_id: frame of ``points`` and ``scanner_pose`` (``joint_states`` has none).
-    :param joint_names: names of ``joint_states`` (in the order of the joint values).
+    :param joint_names: names of ``joint_states`` (in the order of the joint values), >= 1.
     :param layout: record layout of the clouds.
+    :raises ValueError: without joint names, or when a sentinel cannot be located.
     """
 
     #: The data of the cloud template (located with its sequence length).
@@ -238,13 +239,19 @@ class FrameSerializer:
         self._pose7 = struct.Struct('<7d')
 
         n = len(self.joint_names)
+        if not n:
+            raise ValueError(f'{what}: joint_states needs at least one joint name')
         js = JointState()
         js.header.stamp = _sentinel_stamp()                 # joint states name no frame
         js.name = list(self.joint_names)
         js.position = _sentinel_values(0, n)
         tpl = SerializedTemplate(js, what)
-        self._joints, self._joints_stamp_at = tpl.blob, tpl.stamp_offset()
-        self._joints_at = tpl.values_offset(0, n) if n else 0
+        self._joints_stamp_at = tpl.stamp_offset()
+        self._joints_at = tpl.values_offset(0, n)
+        # rclpy's serialize_message pads each empty float64 sequence (velocity, effort) to
+        # the elements' alignment; the DDS path and the bag reader (rosbags, which checks
+        # the size) do not: the template ends with the two empty sequences' zero counts
+        self._joints = tpl.blob[:self._joints_at + 8 * n] + _U32.pack(0) * 2
         self._joints_n = struct.Struct(f'<{n}d')
 
         cloud = PointCloud2()

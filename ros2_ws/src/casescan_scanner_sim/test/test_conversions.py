@@ -80,8 +80,10 @@ def test_pose_joints_clock_bytes_read_back_as_the_messages(frame_id):
         assert len(js.velocity) == 0 and len(js.effort) == 0
         clock = deserialize_message(ser.clock(t), Clock)
         assert clock.clock == _stamp(t)
-        for data, msg in ((ser.pose(T, t), pose), (ser.joints(joints, t), js),
-                          (ser.clock(t), clock)):
+        for data, msg in ((ser.pose(T, t), pose), (ser.clock(t), clock)):
             assert len(data) == len(serialize_message(msg))
+        # joint_states: rclpy's serialize_message pads the empty velocity and effort to 8
+        # bytes (the DDS path does not): the bytes end with the two zero counts
+        assert len(ser.joints(joints, t)) == len(serialize_message(js)) - 8
     assert cv.sec_nanosec(-1.0) == (0, 0)
     assert cv.sec_nanosec(2.9999999999) == (3, 0)
