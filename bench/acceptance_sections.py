@@ -99,7 +99,7 @@ def run_part(key: str, method: str, point_rate: Optional[float], out: Path,
                                                          'planning_time_s': t_plan,
                                                          'simulation_wall_s': t_sim}})
     folder = out / key
-    write_report(rep, folder, ply=False)
+    folder.mkdir(parents=True, exist_ok=True)
     t_rep = time.perf_counter() - t2
     s = rep.summary
     cov = s.get('coverage', {})
@@ -119,6 +119,7 @@ def run_part(key: str, method: str, point_rate: Optional[float], out: Path,
         'unreachable': len(st.unreachable), 'left_out': list(plan.left_out),
     }
     (folder / 'acceptance_row.json').write_text(json.dumps(row, indent=1))
+    write_report(rep, folder, ply=False)
     return row
 
 

@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pytest
 
-from casescan_bringup.core.report import build_report, planned_per_section
+from casescan_bringup.core.report import build_report, planned_per_section, write_report
 from casescan_planner.core.casing import ConeCasing, MeshCasing
 from casescan_planner.core.testparts import generated_part
 
@@ -50,7 +50,7 @@ def test_mesh_and_section_casings_are_reported_per_section(flanged_mesh):
 
 
 @pytest.mark.parametrize('which', ['mesh', 'profile'])
-def test_coverage_per_surface_and_thickness_per_section(flanged_mesh, which):
+def test_coverage_per_surface_and_thickness_per_section(flanged_mesh, which, tmp_path):
     design, mesh = flanged_mesh
     casing = mesh if which == 'mesh' else design
     prof = design.profile
@@ -75,6 +75,10 @@ def test_coverage_per_surface_and_thickness_per_section(flanged_mesh, which):
         st = t['off_feature_edges']
         assert st['cells'] > 50
         assert st['p95_abs_m'] < 5e-6, (sec.name, st)
+    files = write_report(rep, tmp_path, ply=False)
+    assert {'section_coverage', 'markdown', 'summary'} <= set(files), files
+    text = (tmp_path / 'report.md').read_text()
+    assert '| outer |' in text and '| face |' in text
 
 
 def test_thickness_error_is_measured(flanged_mesh):

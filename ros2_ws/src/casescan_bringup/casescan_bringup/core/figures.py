@@ -216,9 +216,9 @@ def section_figure(path: Path, report: SectionReport) -> Path:
     data = [np.abs(t.deviation[np.isfinite(t.deviation) & ~t.edge]) * 1e6
             for t in report.thickness]
     if data and any(len(d) for d in data):
-        ax1.boxplot([d if len(d) else [np.nan] for d in data], vert=False,
-                    labels=[t.section for t in report.thickness], whis=(5, 95),
-                    showfliers=False)
+        ax1.boxplot([d if len(d) else [np.nan] for d in data], orientation='horizontal',
+                    whis=(5, 95), showfliers=False)
+        ax1.set_yticks(np.arange(1, len(data) + 1), [t.section for t in report.thickness])
         ax1.axvline(15.0, color='r', lw=0.6, ls=':')
         ax1.set_xlabel('|measured - design| thickness, off feature edges [µm] (5-95 %)')
     else:
