@@ -24,6 +24,7 @@ BENCHES = [
     ('session', 'bench_session.py', [], ['--rates', '60000', '--max-sim-time', '120']),
     ('recorder', 'bench_recorder.py', ['--seconds', '20'], ['--seconds', '5']),
     ('optimize', 'bench_optimize.py', [], []),
+    ('sections', 'bench_sections.py', [], ['--parts', 'cone_20deg', '--methods', 'model']),
     ('memory', 'bench_memory.py', [], ['--sim-seconds', '5']),
 ]
 
