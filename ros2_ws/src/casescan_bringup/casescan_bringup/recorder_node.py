@@ -1,7 +1,10 @@
 """Recorder node ``casescan_recorder``: the session topics into a rosbag2 with MCAP storage.
 
 Subscriptions are raw (``raw=True``): the serialized CDR bytes go into the bag as received, no
-deserialise/reserialise. A writer thread drains a queue bounded in bytes; the bag is flushed
+deserialise/reserialise. They live on a node of their own that no executor spins: a taker
+thread takes everything that arrived on them every :data:`TAKE_PERIOD` s (one executor
+wake-up per message cost about 0.2 ms of Python, and a session sends four to five messages per
+simulated frame). A writer thread drains a queue bounded in bytes; the bag is flushed
 (chunk closed, file flushed) every ``flush_period`` s, so a SIGKILL loses at most that much
 (``casescan-report`` recovers an unclosed bag). PointCloud2 messages whose declared sizes do not
 match their data are stored anyway, counted and reported.
@@ -40,6 +43,7 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any, Optional
 
+import rclpy
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from std_msgs.msg import String
@@ -66,6 +70,10 @@ MIN_FREE_BYTES = 64 * 2**20
 #: 15-23, 30 clouds of 240 kB in flight at the signal): the messages written before the signal
 #: kept arriving up to 3.0 s after it, never more than 0.17 s apart; 1 s is six times that gap.
 DRAIN_QUIET = 1.0
+
+#: Period of the taker thread, s: at the session's highest rate (time_scale 0, about 4,000
+#: messages/s) a take round finds ~40 messages, far below the subscriptions' history depth.
+TAKE_PERIOD = 0.01
 
 
 def _rss_mb() -> float:
@@ -189,10 +197,22 @@ class RecorderNode(Node):
         self._closed = False
         self._thread = threading.Thread(target=self._write_loop, name='bag-writer', daemon=True)
         self._thread.start()
+        # The recorded topics' subscriptions: on a node of their own (absolute names, no
+        # remapping: the names are resolved above), taken by the taker thread, never by the
+        # executor.
+        self._data_node = rclpy.create_node(
+            'casescan_recorder_data', namespace=self.get_namespace(), context=self.context,
+            use_global_arguments=False, start_parameter_services=False, enable_rosout=False)
         self._subs = []
+        self._takers = []
         for spec, cls in zip(self.specs, classes):
-            self._subs.append(self.create_subscription(
-                cls, spec.name, self._callback(spec.name), qos_of(spec), raw=True))
+            self._takers.append(self._callback(spec.name))
+            self._subs.append(self._data_node.create_subscription(
+                cls, spec.name, self._takers[-1], qos_of(spec), raw=True))
+        self._taking = threading.Event()
+        self._taking.set()
+        self._taker = threading.Thread(target=self._take_loop, name='bag-taker', daemon=True)
+        self._taker.start()
         self.status_pub = self.create_publisher(String, 'recorder/status', 10)
         self.create_timer(float(self.get_parameter('status_period').value), self._publish_status)
         self.get_logger().info(
@@ -222,7 +242,10 @@ class RecorderNode(Node):
 
     def _callback(self, topic: str) -> Any:
         def on_message(data: bytes, info: dict[str, Any]) -> None:
-            stamp = time.time_ns()
+            # the bag's receive time: when DDS received the message, not when it was taken
+            # (the taker takes every TAKE_PERIOD s; topic order within a round is not arrival
+            # order)
+            stamp = int(info.get('received_timestamp') or 0) or time.time_ns()
             size = len(data)
             with self._lock:
                 self.received[topic] += 1
@@ -274,6 +297,22 @@ class RecorderNode(Node):
         self.get_logger().info(f'stop: drained {self.drained} messages written before the '
                                f'signal in {took:.2f} s (the last {self.drain_last_s:.2f} s '
                                f'after the signal, the longest wait {self.drain_gap_s:.2f} s)')
+
+    def _take_loop(self) -> None:
+        """Every :data:`TAKE_PERIOD` s take all messages that arrived on every subscription."""
+        pairs = list(zip(self._subs, self._takers))
+        while self._taking.is_set():
+            time.sleep(TAKE_PERIOD)
+            for sub, on_message in pairs:
+                while self._taking.is_set():
+                    try:
+                        with sub.handle:
+                            taken = sub.handle.take_message(sub.msg_type, True)
+                    except Exception:  # noqa: BLE001 - the context is shutting down
+                        return
+                    if taken is None:
+                        break
+                    on_message(taken[0], taken[1])
 
     def _check_cloud(self, topic: str, data: bytes) -> None:
         try:
@@ -367,8 +406,9 @@ class RecorderNode(Node):
         if self._closed:
             return self.status()
         self._closed = True
-        for sub in self._subs:
-            self.destroy_subscription(sub)
+        self._taking.clear()
+        self._taker.join()
+        self._data_node.destroy_node()
         self._subs = []
         self._queue.put(_STOP)
         self._thread.join()
