@@ -4,13 +4,16 @@ Starts the recorder, the I/O node, the simulator and the planner as processes in
 namespace with the YAML files of ``config/``, waits until they are in the graph, asks the
 planner for the plan (``plan_scan``, published and latched on ``scan_plan``), arms the I/O,
 runs ``execute_scan`` with a progress bar on stderr, stops the nodes without losing a cloud
-(see :meth:`Session.stop_processes`), writes the report and prints the summary table. SIGINT,
-SIGTERM or SIGHUP (the terminal closed; the runner's output then goes on in
-``logs/session.log``) cancels the goal, closes the bag and stops every process; the exit code
-is then non-zero. A second signal cuts the waits of the stop short. The children get SIGTERM
-when the runner dies (parent-death signal), also when it is killed, so a new session can start
-at once; the bag of a killed session is readable (closed by the recorder, or recovered by
-``casescan-report``).
+(see :meth:`Session.stop_processes`), writes the report and prints the summary table.
+Planner and simulator work in one cell: the config's ``cell_file`` (``--cell FILE``; '' =
+the default cell). The simulator writes the robot program it ran into ``<out>/program/``:
+the RAPID module of the cell (``<controller.module>.mod``) and ``plan.json`` (poses with
+position, quaternion and ``positioner_yaw``). SIGINT, SIGTERM or SIGHUP (the terminal
+closed; the runner's output then goes on in ``logs/session.log``) cancels the goal, closes
+the bag and stops every process; the exit code is then non-zero. A second signal cuts the
+waits of the stop short. The children get SIGTERM when the runner dies (parent-death
+signal), also when it is killed, so a new session can start at once; the bag of a killed
+session is readable (closed by the recorder, or recovered by ``casescan-report``).
 
 A full disk: the recorder closes the bag before the disk is full (``recorder.min_free_bytes``)
 and exits with code 3; the runner stops the scan, says that the disk is full and exits 1.
@@ -78,12 +81,15 @@ def executable(package: str, name: str) -> Path:
 
 
 def node_commands(config: dict[str, Any], namespace: str, bag: Path,
-                  config_dir: Path) -> list[tuple[str, str, list[str]]]:
+                  config_dir: Path, program_dir: Optional[Path] = None
+                  ) -> list[tuple[str, str, list[str]]]:
     """Return (label, node name, command line) of the session's processes, in start order.
 
     The recorder comes first (it must hold every message), then io, sim and planner with
     their params files from ``config_dir``; the simulator also gets the session's time
-    scale and point rate (it takes the casing and the scanner from the plan).
+    scale and point rate (it takes the casing and the scanner from the plan) and
+    ``program_dir`` (where it writes the robot program it runs); planner and simulator get
+    the session's ``cell_file`` (one cell for both; '' = the default cell).
     """
     s = config['session']
     rec = s['recorder']
@@ -93,8 +99,13 @@ def node_commands(config: dict[str, Any], namespace: str, bag: Path,
                                      **({'min_free_bytes': int(rec['min_free_bytes'])}
                                         if 'min_free_bytes' in rec else {})})]
     commands = [('recorder', 'casescan_recorder', recorder)]
-    params = {'sim': {'time_scale': float(s['time_scale']),
-                      'point_rate': float(s['point_rate'])}}
+    cell = str(s.get('cell_file', '') or '')
+    params: dict[str, dict[str, Any]] = {
+        'sim': {'time_scale': float(s['time_scale']), 'point_rate': float(s['point_rate']),
+                'cell_file': cell},
+        'planner': {'cell_file': cell}}
+    if program_dir is not None:
+        params['sim']['program_dir'] = str(program_dir)
     for key in ('io', 'sim', 'planner'):
         spec = s['nodes'][key]
         params_file = config_dir / spec.get('params_file', '')
@@ -130,6 +141,8 @@ class Session:
         self.ns = self.s['namespace'].rstrip('/') or '/'
         self.out = Path(out_dir)
         self.bag = self.out / 'bag'
+        #: The simulator writes the robot program it runs here (RAPID module and JSON plan).
+        self.program_dir = (self.out / 'program').resolve()
         self.want_report = report
         self.err = log if log is not None else sys.stderr
         #: Set by the signal handler: the name of the signal that interrupted the runner.
@@ -233,7 +246,7 @@ class Session:
     def start_processes(self) -> None:
         """Start recorder, io, sim and planner with their params files."""
         for label, node_name, argv in node_commands(self.config, self.ns, self.bag,
-                                                    share_dir()):
+                                                    share_dir(), self.program_dir):
             self.supervisor.start(label, node_name, argv)
         self.say(f'started {len(self.supervisor.children)} processes in {self.ns} '
                  f'(logs in {self.supervisor.logs})')
@@ -485,6 +498,9 @@ class Session:
                   f"{rl.get('received_at_last_status', 0)}; later data not recorded")
         print(f'  exit codes: {exit_codes}')
         print(f'bag: {self.bag}')
+        programs = sorted(self.program_dir.glob('*.mod')) if self.program_dir.is_dir() else []
+        if programs:
+            print(f'robot program: {programs[0]} (and {self.program_dir / "plan.json"})')
         if self.report_files:
             print(f"report: {self.report_files['markdown']}")
 
@@ -530,6 +546,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument('--casing-mesh', type=Path, default=None, metavar='FILE',
                    help='scan the part of this mesh (STL/OBJ/PLY, m or mm, any placement) or '
                         'YAML section list; no other casing numbers needed')
+    p.add_argument('--cell', default=None, metavar='FILE',
+                   help="cell file (YAML, docs/cells.md) for planner and simulator "
+                        "(default: the config's cell_file; '' = the default cell)")
     p.add_argument('--start-index', type=int, default=None, help='first pose to run')
     p.add_argument('--no-report', action='store_true', help='record only, no report')
     return p
@@ -542,7 +561,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         config = load_config(args.config or share_dir() / 'session.yaml', {
             'point_rate': args.point_rate, 'time_scale': args.time_scale,
             'surfaces': args.surfaces, 'method': args.method, 'casing': args.casing,
-            'start_index': args.start_index}, casing_mesh=args.casing_mesh)
+            'start_index': args.start_index, 'cell_file': args.cell},
+            casing_mesh=args.casing_mesh)
     except BringupError as exc:
         print(f'session: error: {exc}', file=sys.stderr)
         return EXIT_FAILED

@@ -7,6 +7,7 @@ session:
   casing: paper                 # an entry of `casings` below
   method: model                 # planner method: paper | model | optimized
   surfaces: both                # outer | inner | both
+  cell_file: ''                 # cell file (YAML, docs/cells.md) of planner and simulator; '' = default cell
   # Below the scanner's 480,000 points/s to keep the bag small (about 18 bytes per point).
   point_rate: 60000.0
   time_scale: 0.0               # 0 = as fast as possible, 1 = real time

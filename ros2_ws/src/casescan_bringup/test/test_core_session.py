@@ -121,3 +121,36 @@ def test_report_carries_the_session_runs(tmp_path) -> None:
                                cell=0.01, ply=False)
     assert '## Session runs' not in plain['markdown'].read_text()
     assert 'session_runs' not in json.loads(plain['summary'].read_text())
+
+
+def test_one_cell_file_for_planner_and_simulator(tmp_path, monkeypatch) -> None:
+    """session.cell_file (--cell): validated at load (naming the field), given to planner and
+    simulator as an absolute path; the simulator writes its program into program_dir."""
+    from casescan_bringup.core.sessionconf import load_config
+    from casescan_bringup.errors import SessionError
+    from casescan_bringup.session import node_commands, share_dir
+
+    config_dir = share_dir()
+    side = config_dir / 'cell_side.yaml'
+    monkeypatch.chdir(config_dir)                        # a relative path is resolved
+    config = load_config(config_dir / 'session.yaml', {'cell_file': 'cell_side.yaml'})
+    assert config['session']['cell_file'] == str(side.resolve())
+    commands = {label: argv for label, _, argv in node_commands(
+        config, '/t', tmp_path / 'bag', config_dir, tmp_path / 'program')}
+
+    def params(argv):
+        return [argv[i + 1] for i, a in enumerate(argv) if a == '-p']
+
+    assert f"cell_file:='{side.resolve()}'" in params(commands['planner'])
+    assert f"cell_file:='{side.resolve()}'" in params(commands['sim'])
+    assert f"program_dir:='{tmp_path / 'program'}'" in params(commands['sim'])
+    default = load_config(config_dir / 'session.yaml')
+    sim = params(dict((k, a) for k, _, a in node_commands(default, '/t', tmp_path / 'bag',
+                                                          config_dir))['sim'])
+    assert "cell_file:=''" in sim and not any(p.startswith('program_dir') for p in sim)
+    bad = tmp_path / 'bad_cell.yaml'
+    bad.write_text('name: bad\nrobot: {base_xyz: [0, 1]}\n')
+    with pytest.raises(SessionError, match=r'session\.cell_file: .*robot\.base_xyz'):
+        load_config(config_dir / 'session.yaml', {'cell_file': str(bad)})
+    with pytest.raises(SessionError, match='cannot read cell file'):
+        load_config(config_dir / 'session.yaml', {'cell_file': str(tmp_path / 'none.yaml')})

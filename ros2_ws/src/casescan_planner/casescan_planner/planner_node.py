@@ -17,7 +17,11 @@ Planning methods are plug-ins (:mod:`casescan_planner.core.methods`): the node l
 registered method at start and declares each method option as a parameter
 ``<method>.<option>`` from the option's declaration (type, unit, range); a set of an option
 of the current method replans, a set of another method's option is only validated.
-Methods that need a cell get the registered cell check of the default cell.
+Methods that need a cell (``optimized``) get the registered cell check of the cell of
+``cell_file`` (the default cell when empty) and their plans name that cell
+(``ScanPlan.cell_name``/``cell_sha256``); a cell file that cannot be read or validated is
+refused naming the field, for every method (the last good plan stays). The RAPID export
+(``export.rapid_file``) is written for that cell.
 """
 from __future__ import annotations
 
@@ -44,6 +48,7 @@ from casescan_planner.conversions import (casing_from_msg, casing_msg_is_empty,
                                           plan_to_msg, plan_to_pose_array, scanner_from_msg,
                                           scanner_msg_is_empty)
 from casescan_planner.core.casing import casing_from_parameters, casing_summary, paper_casing
+from casescan_planner.core.cell import cell_or_default
 from casescan_planner.core.export import write_plan
 from casescan_planner.core.kinds import PLAN_SURFACE_CHOICES
 from casescan_planner.core.method_options import MethodOptions, OptionSpec
@@ -110,6 +115,9 @@ PARAMETERS: Tuple[ParamSpec, ...] = (
               'Refuse a plan needing more posture adjustments than this, naming the '
               'sections that need them (0 = no limit)', (0, 1_000_000)),
     ParamSpec('frame_id', 'workpiece', 'Frame of the plan (the workpiece frame)'),
+    ParamSpec('cell_file', '', "Cell file (YAML, docs/cells.md) the plans are made for: "
+              "robot, positioner, tracker, scanner mount and TCP, obstacles; '' = the "
+              'default cell (casescan_bringup/config/cell.yaml)'),
     ParamSpec('export.rapid_file', '', 'Write the plan to this file on every replan (.mod '
               "RAPID, .csv, .json); '' = off"),
 )
@@ -181,9 +189,11 @@ def plan_from_values(values: Dict[str, Any]) -> ScanPlan:
                           ring_standoff=str(values['plan.ring_standoff']),
                           max_postures=int(values['plan.max_postures']))
     options.validate()
-    plan = plan_scan(casing, scanner, options, options_of(get_method(options.method), values))
+    cell = cell_or_default(str(values['cell_file']))
+    plan = plan_scan(casing, scanner, options, options_of(get_method(options.method), values),
+                     cell=cell)
     if values.get('export.rapid_file'):
-        write_plan(plan, str(values['export.rapid_file']))
+        write_plan(plan, str(values['export.rapid_file']), cell=cell)
     return plan
 
 
@@ -337,7 +347,8 @@ class PlannerNode(Node):
             given = method_options_from_request(request.method_options)
             method_options = method.options_type.from_values(
                 given, base=options_of(method, self._values()), prefix=method.name + '.')
-            plan = plan_scan(casing, scanner, options, method_options)
+            cell = cell_or_default(str(self.get_parameter('cell_file').value))
+            plan = plan_scan(casing, scanner, options, method_options, cell=cell)
             frame = request.casing.frame_id or self._frame
             response.plan = plan_to_msg(plan, self.get_clock().now().to_msg(), frame)
             response.success = True

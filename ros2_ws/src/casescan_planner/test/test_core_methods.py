@@ -13,6 +13,7 @@ import pytest
 
 from casescan_planner.core import methods
 from casescan_planner.core.casing import paper_casing
+from casescan_planner.core.cell import CellIdentity
 from casescan_planner.core.method_options import MethodOptions, OptionSpec, option, \
     options_table
 from casescan_planner.core.plan import PlanOptions, assemble_plan, plan_scan, ring_specs
@@ -178,6 +179,7 @@ def test_cell_check_comes_from_the_factory(registry):
 
     class Cell:
         name, min_targets = 'test cell', 4
+        identity = CellIdentity('test cell', 'ab' * 32)
 
         def close(self):
             made.append('closed')
@@ -196,9 +198,14 @@ def test_cell_check_comes_from_the_factory(registry):
         plan_scan(paper_casing(False), SC, PlanOptions(method='needscell'))
     registry(methods.CELL_CHECK_GROUP, 'test', factory)
     SidesMethod.calls.clear()
-    plan_scan(paper_casing(False), SC, PlanOptions(method='needscell'))
+    plan = plan_scan(paper_casing(False), SC, PlanOptions(method='needscell'))
     assert isinstance(SidesMethod.calls[-1][1], Cell)
     assert made == [('made', None), 'closed']        # built for the default cell, closed
+    assert plan.cell == Cell.identity                 # the plan names the cell it is for
+    assert plan_scan(paper_casing(False), SC, PlanOptions(method='paper')).cell is None
     given = Cell()
     plan_scan(paper_casing(False), SC, PlanOptions(method='needscell'), cell_check=given)
     assert SidesMethod.calls[-1][1] is given and made == [('made', None), 'closed']
+    other = object()
+    plan_scan(paper_casing(False), SC, PlanOptions(method='needscell'), cell=other)
+    assert made[-2:] == [('made', other), 'closed']   # built for the given cell description

@@ -146,6 +146,9 @@ def _parameter_table() -> Tuple[ParamSpec, ...]:
     fl('tracker.sigma_orientation', 5e-6, 0.0, 0.01, 'tracker orientation noise, rad')
     it('seed', -1, -1, 2 ** 31 - 1, 'random seed, -1 = random')
     other('snapshot_dir', '/tmp/casescan_snapshots', 'directory of sim/snapshot PNGs')
+    other('program_dir', '', "directory the robot program of every goal is written to (the "
+          "plan as executed: mount flip and positioner yaw applied): <module>.mod (RAPID, "
+          "this cell) and plan.json; '' = off")
     return tuple(specs)
 
 
@@ -754,12 +757,36 @@ class ScannerSimNode(Node):
                 f'({runner.stats.skipped_scan_length:.2f} m)')
         self._executor_run = runner
         note = cell_note(plan, sim['layout'])
+        written = self._write_program(runner, sim['layout'])
+        if written:
+            note = f'{note}; {written}'
         self.get_logger().info(f'executing {source} from pose {k} (time_scale {scale}); '
                                f'{note}')
         res = self._loop(goal_handle, runner, n, scale, io_mode)
         res.cell_name, res.cell_sha256 = sim['layout'].name, sim['layout'].identity.sha256
         res.message = f'{res.message}; {note}' if res.message else note
         return res
+
+    def _write_program(self, runner: ex.ScanExecutor, layout: CellLayout) -> str:
+        """Write the run's robot program into ``program_dir`` (when set).
+
+        :returns: what was written or why not ('' when ``program_dir`` is empty); a failure
+            to write does not stop the goal.
+        """
+        folder = str(self._p('program_dir'))
+        if not folder:
+            return ''
+        from casescan_planner.core.export import write_plan
+        try:
+            os.makedirs(folder, exist_ok=True)
+            executed = runner.executed_plan()
+            paths = [write_plan(executed, os.path.join(folder, name), cell=layout)
+                     for name in (f'{layout.controller.module}.mod', 'plan.json')]
+        except (OSError, PlannerError) as exc:
+            self.get_logger().error(f'robot program not written to {folder}: {exc}')
+            return f'robot program NOT written: {exc}'
+        self.get_logger().info(f'robot program written: {", ".join(paths)}')
+        return f'robot program in {folder}'
 
     def _io_hold(self, io_mode: bool) -> tuple:
         """Whether the io module holds the robot: ``(hold, protective, reason)``."""

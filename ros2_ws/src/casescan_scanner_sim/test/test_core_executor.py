@@ -280,3 +280,31 @@ def test_positioner_follow_turns_only_outside_scan_moves(cell):
         _executor(cell, options=ex.ExecutorOptions(positioner_mode='spin'))
     with pytest.raises(ExecutionError, match='unreachable'):
         _executor(cell, options=ex.ExecutorOptions(unreachable='ignore'))
+
+
+def test_executed_plan_is_the_program_of_the_run(cell):
+    """executed_plan(): the plan's poses (mount flip only turns about the viewing axis) and
+    the yaw the run uses; in follow mode every scan pose is presented toward the robot."""
+    from casescan_planner.core.plan import PlanOptions, plan_scan
+
+    layout = cell[0]
+    plan = plan_scan(CASING, paper_scanner(), PlanOptions(method='model', surfaces='outer'))
+    assert plan.positioner_yaw is None
+    run = _executor(cell, plan=plan)
+    done = run.executed_plan()
+    assert done.positioner_yaw.shape == (len(plan),) and run.stats.positioner == 'follow'
+    np.testing.assert_array_equal(done.kinds, plan.kinds)
+    np.testing.assert_array_equal(done.trigger, plan.trigger)
+    np.testing.assert_allclose(done.positions, plan.positions, rtol=0, atol=1e-12)
+    Rp = tf.pose_matrix(plan.positions, plan.quaternions)[:, :3, :3]
+    Rd = tf.pose_matrix(done.positions, done.quaternions)[:, :3, :3]
+    np.testing.assert_allclose(Rd[:, :, 2], Rp[:, :, 2], atol=1e-9)     # same viewing axis
+    # world azimuth of each triggered scan pose: the turntable turns the workpiece by the
+    # yaw about its axis, which stands at the world origin in the default cell
+    scan = np.flatnonzero(plan.trigger & (plan.kinds == SCAN))
+    az = np.arctan2(plan.positions[scan, 1], plan.positions[scan, 0]) + done.positioner_yaw[scan]
+    off = np.angle(np.exp(1j * (az - layout.scan_azimuth)))
+    assert np.max(np.abs(off)) < math.radians(15.0), np.degrees(np.max(np.abs(off)))
+    opts = ex.ExecutorOptions(point_rate=12000.0, seed=3, positioner_mode='fixed')
+    fixed = _executor(cell, plan=plan, options=opts).executed_plan()
+    np.testing.assert_array_equal(fixed.positioner_yaw, np.full(len(plan), layout.yaw))

@@ -293,8 +293,9 @@ def test_scene_on_tf_matches_the_scanner_pose(launch_node, ros_node):
     assert 'Traceback' not in sim.output()
 
 
-def test_plan_intake_refuses_what_it_cannot_run(launch_node, ros_node):
-    """No casing, no scanner, a scanner slower than point_rate, a plan for another cell."""
+def test_plan_intake_refuses_what_it_cannot_run(launch_node, ros_node, tmp_path):
+    """No casing, no scanner, a scanner slower than point_rate, a plan for another cell;
+    an accepted plan's robot program is written to program_dir."""
     from casescan_msgs.action import ExecuteScan
     from rclpy.action import ActionClient
 
@@ -303,7 +304,8 @@ def test_plan_intake_refuses_what_it_cannot_run(launch_node, ros_node):
 
     proc = launch_node('casescan_scanner_sim', 'scanner_sim_node',
                        params={'trigger_source': 'plan', 'time_scale': 0.0,
-                               'point_rate': 12000.0})
+                               'point_rate': 12000.0,
+                               'program_dir': str(tmp_path / 'program')})
     proc.wait_for_node('/casescan_scanner_sim', 30.0)
     client = ActionClient(ros_node.node, ExecuteScan, 'execute_scan')
     assert ros_node.spin_until(client.server_is_ready, 15.0)
@@ -332,4 +334,19 @@ def test_plan_intake_refuses_what_it_cannot_run(launch_node, ros_node):
     same_cell.cell_sha256 = default_cell().identity.sha256
     res = run(same_cell)
     assert res.success and 'the cell the plan was verified for' in res.message, res.message
+    # the program of the run: one robtarget per plan pose at the plan's positions (mm), the
+    # turntable angle of plan.json in the positioner's external axis
+    import json
+
+    from casescan_common.testing.rapid import parse_rapid
+    assert f"robot program in {tmp_path / 'program'}" in res.message
+    mod = parse_rapid((tmp_path / 'program' / 'CasescanScan.mod').read_text())
+    targets = list(mod.robtargets().values())
+    sent = [(p.position.x, p.position.y, p.position.z) for p in same_cell.poses]
+    assert len(targets) == len(sent)
+    np.testing.assert_allclose([t.position_mm for t in targets], np.array(sent) * 1000.0,
+                               atol=0.51e-3)
+    poses = json.loads((tmp_path / 'program' / 'plan.json').read_text())['poses']
+    np.testing.assert_allclose([t.extax[0] for t in targets],
+                               np.degrees([p['positioner_yaw'] for p in poses]), atol=0.51e-6)
     assert proc.running() and proc.stop(signal.SIGTERM) == 0

@@ -120,6 +120,17 @@ def validate(config: dict[str, Any]) -> None:
         for field in ('package', 'executable', 'name'):
             if not isinstance(nodes[key].get(field), str) or not nodes[key][field]:
                 raise SessionError(f'session.nodes.{key}.{field} must be a non-empty string')
+    cell_file = s.get('cell_file', '')
+    if not isinstance(cell_file, str):
+        raise SessionError(f'session.cell_file must be a path (a string), got {cell_file!r}')
+    if cell_file:
+        from casescan_planner.core.cell import load_cell
+        from casescan_planner.errors import CellError
+        try:
+            load_cell(cell_file)
+        except CellError as exc:
+            raise SessionError(f'session.cell_file: {exc}') from exc
+        s['cell_file'] = str(Path(cell_file).resolve())
     ns = s.get('namespace')
     if not isinstance(ns, str) or not ns.startswith('/'):
         raise SessionError(f'session.namespace must be an absolute name, got {ns!r}')

@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, List, Optional, Protocol, Tuple, runtime_check
 import numpy as np
 
 if TYPE_CHECKING:  # pragma: no cover
+    from casescan_planner.core.cell import CellIdentity
     from casescan_planner.core.plan import ScanPlan
 
 
@@ -79,6 +80,10 @@ class CellCheck(Protocol):
 
     #: name of the cell (for messages and plan notes)
     name: str
+    #: identity (name + content hash) of the cell description the check was built from;
+    #: :func:`~casescan_planner.core.plan.plan_scan` writes it into the plans of methods that
+    #: need a cell (:attr:`ScanPlan.cell`), so the simulator can tell the cell they are for
+    identity: 'CellIdentity'
     #: targets the tracker needs in view to track the scanner
     min_targets: int
 

@@ -918,8 +918,8 @@ def check_posture_limit(plan: ScanPlan, limit: int) -> None:
 
 
 def plan_scan(casing: Casing, scanner: ScannerModel, options: Optional[PlanOptions] = None,
-              method_options: Any = None, cell_check: Optional['CellCheck'] = None
-              ) -> ScanPlan:
+              method_options: Any = None, cell_check: Optional['CellCheck'] = None,
+              cell: Any = None) -> ScanPlan:
     """Plan the scan of a casing with a registered method (:mod:`.methods`).
 
     :param casing: :class:`ConeCasing` or :class:`MeshCasing` (its fitted cone is used).
@@ -928,9 +928,14 @@ def plan_scan(casing: Casing, scanner: ScannerModel, options: Optional[PlanOptio
     :param method_options: options of ``options.method``: None (its defaults), its options
         instance, or ``{option name: value}`` (see :func:`.methods.method_options`).
     :param cell_check: the cell to plan for, for methods that need one; None: the
-        registered cell-check factory's default cell (built for ``casing`` and closed
+        registered cell-check factory's check of ``cell`` (built for ``casing`` and closed
         again here).
-    :returns: the plan, band-checked in 3D when ``options.check_band``.
+    :param cell: the cell description (:class:`~casescan_planner.core.cell.CellLayout`)
+        the factory builds the check for when ``cell_check`` is None; None: its default
+        cell.
+    :returns: the plan, band-checked in 3D when ``options.check_band``. A plan of a method
+        that needs a cell names that cell (:attr:`ScanPlan.cell` = the check's
+        ``identity``); the others name none (they run in any cell).
     :raises PlannerError: (a subclass) with a message that says what is wrong.
     """
     from casescan_planner.core.check import check_band
@@ -946,10 +951,11 @@ def plan_scan(casing: Casing, scanner: ScannerModel, options: Optional[PlanOptio
     mopts = method_options_of(method, method_options)
     own = None
     if method.needs_cell and cell_check is None:
-        own = cell_check = make_cell_check(casing)
+        own = cell_check = make_cell_check(casing, cell)
     try:
         plan = method.plan(casing, scanner, options, mopts,
                            cell_check if method.needs_cell else None)
+        plan = replace(plan, cell=cell_check.identity if method.needs_cell else None)
     finally:
         if own is not None:
             own.close()

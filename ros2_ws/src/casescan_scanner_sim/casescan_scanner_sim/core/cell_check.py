@@ -46,6 +46,7 @@ class SimCellCheck:
         mesh = casing.mesh(0.01)
         self.layout = layout if layout is not None else default_cell()
         self.name = name or self.layout.name
+        self.identity = self.layout.identity
         self.world = SimWorld(self.layout, mesh)
         self.tracker = TrackerModel.from_cell(self.layout)
         self.kin = OPWKinematics()

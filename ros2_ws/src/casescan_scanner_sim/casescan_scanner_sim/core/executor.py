@@ -434,6 +434,23 @@ class ScanExecutor:
         self._los: Optional[np.ndarray] = None
         self._los_blockers: Tuple[str, ...] = ()
 
+    def executed_plan(self) -> ScanPlan:
+        """Return the plan as this executor runs it: the robot program of the run.
+
+        The plan's poses after the mount flip (:attr:`flipped`: turned half a turn about the
+        viewing axis) with the positioner yaw the run uses (the plan's, ``'follow'`` or
+        ``'fixed'``: :attr:`ExecutionStats.positioner`) as ``positioner_yaw``; everything
+        else is the plan's. Poses left out as unreachable (``unreachable='skip'``) are
+        still in it (their detours are the executor's, not the program's).
+
+        :returns: the plan (workpiece frame, scanner poses).
+        """
+        from dataclasses import replace
+        P = self.poses
+        return replace(self.plan, positions=P[:, :3, 3].copy(),
+                       quaternions=tf.quat_from_matrix(P[:, :3, :3]),
+                       positioner_yaw=np.asarray(self.yaw, dtype=float).copy())
+
     @staticmethod
     def options_checked(options: Optional[ExecutorOptions]) -> ExecutorOptions:
         """Return validated options (defaults when None)."""
