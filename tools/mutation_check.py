@@ -141,7 +141,8 @@ MUTATIONS = (
         f'{SRC}/casescan_planner/casescan_planner/core/casing.py',
         "        for kind in ('pocket', 'boss'):\n            for feat in self.features:",
         "        for kind in ('boss', 'pocket'):\n            for feat in self.features:",
-        (f'{SRC}/casescan_planner/test/test_core_casing.py',)),
+        (f'{SRC}/casescan_planner/test/test_core_casing.py::'
+         'test_bosses_win_over_pockets_inside_their_circle',)),
 )
 
 
@@ -154,7 +155,7 @@ def run_tests(tests: Tuple[str, ...], timeout: float) -> Tuple[bool, str]:
         return True, f'timed out after {timeout} s (counted as killed: the tests did not pass)'
     lines = [ln for ln in (proc.stdout + proc.stderr).splitlines() if ln.strip()]
     failed_ids = [ln.split(' - ')[0].replace('FAILED ', '') for ln in lines
-                  if ln.startswith(('FAILED', 'ERROR'))]
+                  if ln.startswith(('FAILED ', 'ERROR ')) and '::' in ln]
     summary = lines[-1] if lines else ''
     return proc.returncode != 0, '; '.join(failed_ids[:3] + [summary])
 

@@ -418,6 +418,10 @@ def test_modbus_heartbeat_arms_scans_and_a_stuck_bit_faults(launch_node: Any,
     timeout = 0.5
     with ModbusSimulator('127.0.0.1', 0) as module:
         proc, io = _modbus_io(launch_node, ros_node, module, timeout)
+        # reads of a bit that never toggles are no heartbeat: not for a moment (io/state is
+        # published on every change, so a short-lived heartbeat_ok would be in the list)
+        ros_node.spin_for(2 * timeout)
+        assert not any(s.robot_heartbeat_ok for s in io.states), 'heartbeat without a toggle'
         refused = io.call('arm', data=True)
         assert not refused.success and 'heartbeat' in refused.message
         beat = ModbusBeat(module).start()

@@ -51,6 +51,29 @@ def test_design_thickness_features(paper):
     assert np.all(paper_casing(False).design_thickness(th, 0.3) == 0.004)
 
 
+def test_bosses_win_over_pockets_inside_their_circle(paper):
+    """Every point of a boss's round outline is boss thickness, also where a pocket lies
+    under it (the paper layout: 50 mm bosses on 30 mm ribs reach into the pockets)."""
+    rng = np.random.default_rng(3)
+    tan_b = math.tan(paper.cone_angle)
+    bosses = [f for f in paper.features if f.kind == 'boss']
+    pockets = [f for f in paper.features if f.kind == 'pocket']
+    assert len(bosses) == 4
+    in_pocket = 0
+    for boss in bosses:
+        rho = 0.5 * boss.width * np.sqrt(rng.uniform(0, 0.98, 2000))  # inside the circle
+        phi = rng.uniform(0, 2 * math.pi, 2000)
+        z = boss.z_center + rho * np.sin(phi)
+        theta = boss.theta_center + rho * np.cos(phi) / (paper.bottom_radius + z * tan_b)
+        np.testing.assert_allclose(paper.design_thickness(theta, z), boss.thickness)
+        for pk in pockets:   # written out here: arc at the pocket's centre radius
+            r_c = paper.bottom_radius + pk.z_center * tan_b
+            arc = np.angle(np.exp(1j * (theta - pk.theta_center))) * r_c
+            in_pocket += int(np.sum((np.abs(arc) <= 0.5 * pk.width)
+                                    & (np.abs(z - pk.z_center) <= 0.5 * pk.height)))
+    assert in_pocket > 100   # the overlap exists: the rule is exercised
+
+
 def test_pocket_side_edges_are_the_mesh_grid_lines(paper, paper_mesh):
     """Pocket side edges lie at the azimuths of feature_edges() at every height (issue 8).
 
