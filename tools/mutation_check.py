@@ -156,8 +156,9 @@ def run_tests(tests: Tuple[str, ...], timeout: float) -> Tuple[bool, str]:
     lines = [ln for ln in (proc.stdout + proc.stderr).splitlines() if ln.strip()]
     failed_ids = [ln.split(' - ')[0].replace('FAILED ', '') for ln in lines
                   if ln.startswith(('FAILED ', 'ERROR ')) and '::' in ln]
+    first_error = [ln[1:].strip()[:160] for ln in lines if ln.startswith('E ')][:1]
     summary = lines[-1] if lines else ''
-    return proc.returncode != 0, '; '.join(failed_ids[:3] + [summary])
+    return proc.returncode != 0, '; '.join(failed_ids[:3] + first_error + [summary])
 
 
 def git_clean(path: Path) -> bool:

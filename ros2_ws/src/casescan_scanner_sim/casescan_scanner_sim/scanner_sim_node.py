@@ -830,7 +830,7 @@ class ScannerSimNode(Node):
                     self._publish(self._pub_clock, ser.clock(stamp_s))
                 if fr.points.shape[0]:
                     self._publish(self._pub_points,
-                                  ser.cloud(fr.points + (0.02 if int(fr.sim_time * 10) % 50 == 0 else 0.0), fr.intensity, fr.line, stamp_s))
+                                  ser.cloud(fr.points, fr.intensity, fr.line, stamp_s))
                 if fr.sim_time >= next_state - 1e-9:
                     next_state = fr.sim_time + state_period
                     if fr.measured_pose is not None:
