@@ -124,7 +124,9 @@ def run_session(overrides: dict, fraction: float, out: Path) -> dict:
     from casescan_bringup.core.sessionconf import load_config
     from casescan_bringup.session import Session, share_dir
 
-    config = load_config(share_dir() / 'session.yaml', overrides)
+    # the rows time the execute phase; planning (the optimizer's own row) may take minutes on
+    # a loaded machine
+    config = load_config(share_dir() / 'session.yaml', dict(overrides, plan_timeout=600.0))
 
     class ShortSession(Session):
         """The runner, executing the plan from the pose that leaves its last ``fraction``."""

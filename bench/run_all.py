@@ -23,6 +23,8 @@ BENCHES = [
     ('laser', 'bench_laser.py', [], ['--quick', '--repeat', '3']),
     ('session', 'bench_session.py', [], ['--rates', '60000', '--max-sim-time', '120']),
     ('recorder', 'bench_recorder.py', ['--seconds', '20'], ['--seconds', '5']),
+    ('graph', 'bench_graph.py', [], ['--rows', 'full-rate', '--fraction', '0.1',
+                                     '--repeat', '1']),
     ('optimize', 'bench_optimize.py', [], []),
     ('sections', 'bench_sections.py', [], ['--parts', 'cone_20deg', '--methods', 'model']),
     ('memory', 'bench_memory.py', [], ['--sim-seconds', '5']),
