@@ -23,6 +23,9 @@ closes the bag (readable, ``metadata.yaml`` written), writes the summary (``disk
 exits with code :data:`~casescan_bringup.core.bag.EXIT_DISK_FULL` (3); the session runner then
 stops the scan and says the disk is full.
 
+Receive times are the node clock's: with ``use_sim_time:=true`` the simulated time of
+``/clock`` (messages that arrive before the first clock message get its time).
+
 Parameters: ``bag_path``, ``topics``, ``types``, ``latched_topics``, ``best_effort_topics``,
 ``depth``, ``flush_period``, ``max_queue_bytes``, ``min_free_bytes``, ``status_period``,
 ``drain_quiet``, ``drain_timeout``, ``summary_file``. Publishes ``recorder/status``
@@ -48,6 +51,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from std_msgs.msg import String
 
+from casescan_common.clock import uses_sim_time
 from casescan_common.core.params import ParamSpec
 from casescan_common.node import run_node
 from casescan_common.params import declare_parameters
@@ -193,6 +197,10 @@ class RecorderNode(Node):
         self.max_queue_depth = 0
         self.max_queued_bytes = 0
         self._lock = threading.Lock()
+        # receive times on the node clock: simulated time with use_sim_time (as
+        # `ros2 bag record --use-sim-time`); messages before the first /clock wait for it
+        self._sim_time = uses_sim_time(self)
+        self._early: list[tuple[str, bytes]] = []
         self.started = time.time()
         self._closed = False
         self._thread = threading.Thread(target=self._write_loop, name='bag-writer', daemon=True)
@@ -240,12 +248,26 @@ class RecorderNode(Node):
                 self.writer.min_free_bytes = p.value
         return SetParametersResult(successful=True)
 
+    def _receive_stamp(self, info: dict[str, Any]) -> Optional[int]:
+        """Return the bag's receive time of a message, ns; None before the first ``/clock``.
+
+        When DDS received the message (``received_timestamp``), not when it was taken (the
+        taker takes every :data:`TAKE_PERIOD` s; topic order within a round is not arrival
+        order). With ``use_sim_time``: on the simulated time line, the node clock's time
+        (the latest ``/clock``) less the wall time since the arrival, so arrival order across
+        topics is kept within a take round.
+        """
+        received = int(info.get('received_timestamp') or 0) or time.time_ns()
+        if not self._sim_time:
+            return received
+        now = self.get_clock().now().nanoseconds
+        if not now:
+            return None
+        return max(1, now - max(0, time.time_ns() - received))
+
     def _callback(self, topic: str) -> Any:
         def on_message(data: bytes, info: dict[str, Any]) -> None:
-            # the bag's receive time: when DDS received the message, not when it was taken
-            # (the taker takes every TAKE_PERIOD s; topic order within a round is not arrival
-            # order)
-            stamp = int(info.get('received_timestamp') or 0) or time.time_ns()
+            stamp = self._receive_stamp(info)
             size = len(data)
             with self._lock:
                 self.received[topic] += 1
@@ -263,6 +285,13 @@ class RecorderNode(Node):
                     return
                 self._queued_bytes += size
                 self.max_queued_bytes = max(self.max_queued_bytes, self._queued_bytes)
+                if stamp is None:
+                    # before the first /clock: kept, stamped with the first simulated time
+                    self._early.append((topic, data))
+                    return
+                early, self._early = self._early, []
+            for item in early:
+                self._queue.put((item[0], stamp, item[1]))
             self._queue.put((topic, stamp, data))
             depth = self._queue.qsize()
             if depth > self.max_queue_depth:
@@ -410,6 +439,15 @@ class RecorderNode(Node):
         self._taker.join()
         self._data_node.destroy_node()
         self._subs = []
+        with self._lock:
+            early, self._early = self._early, []
+        if early:
+            self.get_logger().warning(
+                f'{len(early)} messages arrived before any /clock (use_sim_time): stored '
+                'with the wall-clock receive time')
+            now = time.time_ns()
+            for topic, data in early:
+                self._queue.put((topic, now, data))
         self._queue.put(_STOP)
         self._thread.join()
         while True:  # left in the queue by a writer stopped for a full disk

@@ -80,6 +80,14 @@ def executable(package: str, name: str) -> Path:
         raise SessionError(str(exc)) from None
 
 
+def session_uses_sim_time(config: dict[str, Any]) -> bool:
+    """Whether the session's nodes follow ``/clock``: the simulator publishes it off real time.
+
+    :param config: the validated configuration.
+    """
+    return float(config['session']['time_scale']) != 1.0
+
+
 def node_commands(config: dict[str, Any], namespace: str, bag: Path,
                   config_dir: Path, program_dir: Optional[Path] = None
                   ) -> list[tuple[str, str, list[str]]]:
@@ -89,21 +97,26 @@ def node_commands(config: dict[str, Any], namespace: str, bag: Path,
     their params files from ``config_dir``; the simulator also gets the session's time
     scale and point rate (it takes the casing and the scanner from the plan) and
     ``program_dir`` (where it writes the robot program it runs); planner and simulator get
-    the session's ``cell_file`` (one cell for both; '' = the default cell).
+    the session's ``cell_file`` (one cell for both; '' = the default cell). One time base:
+    a simulator off real time publishes ``/clock``, and then every other node follows it
+    (``use_sim_time``); the simulator itself never does (it is the clock).
     """
     s = config['session']
     rec = s['recorder']
+    sim_time = session_uses_sim_time(config)
     recorder = [str(executable('casescan_bringup', 'recorder')), *ros_args(
         namespace=namespace, params={'bag_path': str(bag),
                                      'flush_period': float(rec['flush_period']),
+                                     'use_sim_time': sim_time,
                                      **({'min_free_bytes': int(rec['min_free_bytes'])}
                                         if 'min_free_bytes' in rec else {})})]
     commands = [('recorder', 'casescan_recorder', recorder)]
     cell = str(s.get('cell_file', '') or '')
     params: dict[str, dict[str, Any]] = {
         'sim': {'time_scale': float(s['time_scale']), 'point_rate': float(s['point_rate']),
-                'cell_file': cell},
-        'planner': {'cell_file': cell}}
+                'cell_file': cell, 'use_sim_time': False},
+        'planner': {'cell_file': cell, 'use_sim_time': sim_time},
+        'io': {'use_sim_time': sim_time}}
     if program_dir is not None:
         params['sim']['program_dir'] = str(program_dir)
     for key in ('io', 'sim', 'planner'):

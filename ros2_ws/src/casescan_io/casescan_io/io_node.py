@@ -3,8 +3,10 @@
 Thin node around :class:`casescan_io.core.iomodule.IoModule`: input topics and services feed
 the module with the node clock's time (simulated time when ``use_sim_time`` is true); the
 module's deadlines (debounce, switching latency, watchdog, grace time) are met with one-shot
-timers on that same clock. With ``backend:=modbus`` the inputs and outputs are exchanged with
-a remote Modbus/TCP module instead of the ``io/robot|tracker|safety/*`` topics.
+timers on that same clock. With ``use_sim_time`` the module starts at the first ``/clock``
+message, so every stamp lies on the simulated time line (inputs before it are ignored,
+requests refused). With ``backend:=modbus`` the inputs and outputs are exchanged with a
+remote Modbus/TCP module instead of the ``io/robot|tracker|safety/*`` topics.
 """
 from __future__ import annotations
 
@@ -24,6 +26,7 @@ from std_srvs.srv import SetBool, Trigger
 from casescan_msgs.msg import IoEvent, IoState
 from casescan_msgs.srv import InjectFault
 
+from casescan_common.clock import clock_running, when_clock_runs
 from casescan_common.core.params import ParamSpec
 from casescan_common.node import run_node
 from casescan_common.params import declare_parameters
@@ -109,6 +112,10 @@ class IoNode(Node):
             raise IoError(f'backend {self._backend_name!r}; allowed: {", ".join(BACKENDS)}')
         self._offset = 0.0
         self._last_core = 0.0
+        # on use_sim_time the module starts at the first /clock message (its time line and
+        # every stamp it publishes are then simulated time); inputs and requests before that
+        # are refused
+        self._started = clock_running(self)
         self._module = IoModule(config, now=self._core_now())
         self._last_key: Optional[tuple] = None
         self._last_trigger: Optional[bool] = None
@@ -139,13 +146,35 @@ class IoNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         if self._backend_name == 'modbus':
             self._start_modbus()
+        if self._started:
+            self._start_module()
+        else:
+            self.get_logger().info('use_sim_time: the I/O module starts at the first /clock')
+            when_clock_runs(self, self._start_module)
+
+    def _start_module(self) -> None:
+        """Start the module on the running node clock and publish its first image."""
+        config = self._config_from({})
         with self._lock:
+            if not self._started:
+                self._module = IoModule(config, now=self._core_now())
+                self._started = True
             self._after(force=True)
         self.get_logger().info(
             f'I/O module up: backend {self._backend_name}, state {self._module.state.name}, '
             f'latency {config.switching_latency} s, debounce {config.debounce} s, heartbeat '
             f'timeout {config.heartbeat_timeout} s'
             + ('' if config.require_heartbeat else ' (watchdog off)'))
+
+    def _refused_before_clock(self, response: Any) -> bool:
+        """Fill a refusal into ``response`` while the module waits for /clock."""
+        if self._started:
+            return False
+        response.success = False
+        response.message = ('the I/O module has not started: use_sim_time is true and no '
+                            '/clock message arrived yet (start the simulator, or '
+                            'use_sim_time:=false)')
+        return True
 
     # ------------------------------------------------------------------ parameters
     def _config_from(self, changes: Dict[str, Any]) -> IoConfig:
@@ -174,7 +203,7 @@ class IoNode(Node):
         if problems:
             return SetParametersResult(successful=False, reason='; '.join(problems))
         with self._lock:
-            if any(name in changes for name in _CORE_PARAMS):
+            if self._started and any(name in changes for name in _CORE_PARAMS):
                 self._module.configure(config, self._core_now())
                 self._after()
             if rate is not None:
@@ -247,6 +276,8 @@ class IoNode(Node):
     # ------------------------------------------------------------------ inputs
     def _input_callback(self, name: str):  # type: ignore[no-untyped-def]
         def callback(msg: Bool) -> None:
+            if not self._started:
+                return
             with self._lock:
                 self._module.set_input(name, bool(msg.data), self._core_now())
                 self._after()
@@ -261,6 +292,8 @@ class IoNode(Node):
         self._modbus.start(self._on_modbus_inputs, self._on_modbus_error)
 
     def _on_modbus_inputs(self, inputs: Dict[str, bool]) -> None:
+        if not self._started:
+            return
         with self._lock:
             if self._modbus_error:
                 self.get_logger().info('Modbus module reachable again')
@@ -284,6 +317,8 @@ class IoNode(Node):
 
     # ------------------------------------------------------------------ services
     def _on_arm(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
+        if self._refused_before_clock(response):
+            return response
         with self._lock:
             result = self._module.arm(bool(request.data), self._core_now())
             self._after()
@@ -291,6 +326,8 @@ class IoNode(Node):
         return response
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        if self._refused_before_clock(response):
+            return response
         with self._lock:
             result = self._module.reset(self._core_now())
             self._after()
@@ -303,6 +340,8 @@ class IoNode(Node):
             response.success = False
             response.message = ('the safety circuit is read from the Modbus module '
                                 f'(backend {self._backend_name}); it cannot be simulated here')
+            return response
+        if self._refused_before_clock(response):
             return response
         with self._lock:
             module = self._module
@@ -317,6 +356,8 @@ class IoNode(Node):
 
     def _on_inject(self, request: InjectFault.Request,
                    response: InjectFault.Response) -> InjectFault.Response:
+        if self._refused_before_clock(response):
+            return response
         with self._lock:
             result = self._module.inject(request.kind, self._core_now(), request.cause)
             self._after()

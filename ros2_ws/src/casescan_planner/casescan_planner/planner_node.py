@@ -38,6 +38,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from visualization_msgs.msg import MarkerArray
 
+from casescan_common.clock import when_clock_runs
 from casescan_common.core.params import ParamSpec
 from casescan_common.node import run_node
 from casescan_common.params import declare_parameters
@@ -215,6 +216,8 @@ class PlannerNode(Node):
         self._pub_plan = self.create_publisher(ScanPlanMsg, 'scan_plan', qos)
         self._pub_markers = self.create_publisher(MarkerArray, 'scan_path_markers', qos)
         self._plan: Optional[ScanPlan] = None
+        self._to_publish: Optional[Tuple[ScanPlan, str]] = None
+        self._waiting_for_clock = False
         self._frame = str(self.get_parameter('frame_id').value)
         try:
             self._options = PlanOptions()
@@ -268,6 +271,15 @@ class PlannerNode(Node):
         self._plan = plan
         if plan.options is not None:
             self._options = plan.options
+        self._to_publish = (plan, frame)
+        if not self._waiting_for_clock:
+            # on use_sim_time the plan is stamped and published once /clock runs
+            self._waiting_for_clock = not when_clock_runs(self, self._publish_current)
+
+    def _publish_current(self) -> None:
+        """Publish the plan set last, stamped with the node clock, on the three topics."""
+        self._waiting_for_clock = False
+        plan, frame = self._to_publish
         stamp = self.get_clock().now().to_msg()
         self._pub_plan.publish(plan_to_msg(plan, stamp, frame))
         self._pub_path.publish(plan_to_pose_array(plan, stamp, frame))

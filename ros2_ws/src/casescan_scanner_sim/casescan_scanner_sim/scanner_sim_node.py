@@ -89,6 +89,10 @@ def _parameter_table() -> Tuple[ParamSpec, ...]:
 
     fl('time_scale', 1.0, 0.0, 1000.0,
        '1 = real time, k = k x real time, 0 = as fast as possible')
+    specs.append(ParamSpec(
+        'clock_start', 0.0, 'simulated time at start-up, s since the epoch (0 = the wall '
+        'clock); a restarted simulator given the last /clock time continues the time line',
+        (0.0, 2.0e9), read_only=True))
     other('trigger_source', 'io', "scanner trigger: 'io' (io/scanner/trigger) or 'plan' "
           '(the plan trigger flags, standalone runs)', TRIGGER_SOURCES)
     fl('frame_rate', 60.0, 1.0, 1000.0, 'simulation frames per second, Hz')
@@ -206,7 +210,7 @@ class ScannerSimNode(Node):
         self._sim_error = ''
         self._hb_bit = False
         self._hb_wall = 0.0
-        self._clock_s = time.time()
+        self._clock_s = float(self._p('clock_start')) or time.time()
         self._clock_wall = time.monotonic()
         self._executor_run: Optional[ex.ScanExecutor] = None
 
@@ -492,11 +496,17 @@ class ScannerSimNode(Node):
         that waits for the scanner-ready input before it moves. Nothing is held at
         ``time_scale`` 1 or when the io module is not ARMED/ACQUIRING.
 
+        While it holds, ``/clock`` goes on (1 ms of simulated time per ms of wall time, up
+        to just before the frame being computed): an io node on ``use_sim_time`` runs its
+        debounce and switching latency on that clock, so the trigger it raises can arrive
+        (7 ms with the defaults, less than one 60 Hz frame).
+
         :param scale: the goal's time scale (0 = as fast as possible).
         :returns: ``(sample) -> bool``.
         """
         held = {'segment': -1}
         ready = (IoState.STATE_ARMED, IoState.STATE_ACQUIRING)
+        frame = 1.0 / float(self._p('frame_rate'))
 
         def trigger(sample: Any) -> bool:
             if self._io_trigger:
@@ -510,8 +520,14 @@ class ScannerSimNode(Node):
             held['segment'] = seg
             self._set_outputs(program_running=True, scan_active=True)
             deadline = time.monotonic() + wait
+            clock = self._clock_s                  # the stamp of the frame before this one
+            limit = clock + 0.999 * frame
             while not self._io_trigger and time.monotonic() < deadline \
                     and not self._stop.is_set():
+                if clock < limit:
+                    clock = min(limit, clock + 0.001)
+                    with self._pub_lock:
+                        self._publish(self._pub_clock, cv.clock_msg(clock))
                 time.sleep(0.001)
             self._loop_wall = time.monotonic()
             return self._io_trigger
@@ -808,7 +824,9 @@ class ScannerSimNode(Node):
         dt = 1.0 / runner.options.frame_rate
         fb_period = 1.0 / float(self._p('feedback_rate'))
         wall0 = time.monotonic()
-        clock0 = self._clock_s
+        # the goal's first frame comes one frame after the last idle /clock, so the clock a
+        # trigger hold publishes before it (up to the frame's time) never runs backwards
+        clock0 = self._clock_s + dt
         last_fb = -1e9
         state_rate = float(self._p('state_rate'))
         state_period = 1.0 / state_rate if state_rate > 0.0 else 0.0
