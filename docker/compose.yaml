@@ -1,4 +1,4 @@
-# The scan cell in containers: planner, simulator, I/O node and ros2 bag record (MCAP).
+# The scan cell in containers: planner, simulator, I/O node and the recorder (MCAP).
 #   docker compose -f docker/compose.yaml up --build
 # All services share the host network and IPC so that DDS discovery stays on this machine.
 x-casescan: &casescan
@@ -13,10 +13,13 @@ x-casescan: &casescan
     ROS_AUTOMATIC_DISCOVERY_RANGE: LOCALHOST
 
 services:
+  # The simulator runs off real time (scanner_sim.yaml: time_scale 0) and publishes /clock;
+  # every other service follows it (use_sim_time:=true), so the bag has one time line.
   planner:
     <<: *casescan
     command: [ros2, run, casescan_planner, planner_node, --ros-args, -r, "__ns:=/casescan",
-              --params-file, /ws/install/share/casescan_bringup/config/planner.yaml]
+              --params-file, /ws/install/share/casescan_bringup/config/planner.yaml,
+              -p, "use_sim_time:=true"]
   scanner_sim:
     <<: *casescan
     command: [ros2, run, casescan_scanner_sim, scanner_sim_node, --ros-args, -r,
@@ -25,12 +28,12 @@ services:
   io:
     <<: *casescan
     command: [ros2, run, casescan_io, io_node, --ros-args, -r, "__ns:=/casescan",
-              --params-file, /ws/install/share/casescan_bringup/config/io.yaml]
+              --params-file, /ws/install/share/casescan_bringup/config/io.yaml,
+              -p, "use_sim_time:=true"]
   record:
+    # the project's recorder (the session topics, /clock, /tf, /tf_static and
+    # robot_description); `ros2 bag record -s mcap --use-sim-time <topics>` works as well
     <<: *casescan
     volumes: ["./data:/data"]
-    command: [ros2, bag, record, -s, mcap, -o, /data/casescan_bag,
-              /casescan/scan_plan, /casescan/scan_path, /casescan/scan_path_markers,
-              /casescan/points, /casescan/scanner_pose, /casescan/joint_states,
-              /casescan/sim/status, /casescan/io/state, /casescan/io/events,
-              /casescan/io/scanner/trigger, /clock]
+    command: [ros2, run, casescan_bringup, recorder, --ros-args, -r, "__ns:=/casescan",
+              -p, "bag_path:=/data/casescan_bag", -p, "use_sim_time:=true"]

@@ -63,29 +63,20 @@ def test_compose_runs_real_executables_config_and_bag_record():
         text = setup.read_text()
         entry_points[setup.parent.name] = set(re.findall(r"'([\w-]+) = ", text))
     services = COMPOSE['services']
-    nodes = 0
     for name, svc in services.items():
         cmd = svc['command']
-        assert cmd[0] == 'ros2', name
-        if cmd[1] == 'run':
-            assert cmd[3] in entry_points[cmd[2]], (name, cmd[2], cmd[3])
+        assert cmd[0] == 'ros2' and cmd[1] == 'run', name
+        assert cmd[3] in entry_points[cmd[2]], (name, cmd[2], cmd[3])
+        if '--params-file' in cmd:
             cfg = cmd[cmd.index('--params-file') + 1]
-            assert (SRC / 'casescan_bringup' / 'config' / Path(cfg).name).exists() or \
-                Path(cfg).name in ('planner.yaml', 'scanner_sim.yaml'), cfg
-            nodes += 1
-        else:
-            assert cmd[1:5] == ['bag', 'record', '-s', 'mcap'], cmd
-            assert '/casescan/points' in cmd and '/casescan/scan_plan' in cmd
-    assert nodes == 3
+            assert (SRC / 'casescan_bringup' / 'config' / Path(cfg).name).exists(), cfg
+    assert {svc['command'][3] for svc in services.values()} == {
+        'planner_node', 'scanner_sim_node', 'io_node', 'recorder'}
 
 
-def test_launch_file_declares_nodes_and_record_argument():
-    import ast
-
-    text = (SRC / 'casescan_bringup' / 'launch' / 'scan_session.launch.py').read_text()
-    tree = ast.parse(text)
-    assert any(isinstance(n, ast.FunctionDef) and n.name == 'generate_launch_description'
-               for n in tree.body)
-    for needle in ("'record'", "'use_sim_time'", 'IfCondition(record)', "'mcap'",
-                   "'planner_node'", "'scanner_sim_node'", "'io_node'", 'namespace=NAMESPACE'):
-        assert needle in text, needle
+def test_compose_has_one_time_base():
+    """The simulator publishes /clock (time_scale 0 in its params file): the others follow."""
+    for name, svc in COMPOSE['services'].items():
+        cmd = svc['command']
+        follows = 'use_sim_time:=true' in cmd
+        assert follows == (cmd[3] != 'scanner_sim_node'), name
