@@ -1,7 +1,8 @@
 """A recorded session's scene and time line, read back from the bag (issue 19 acceptance).
 
-One short session of the small casing (the runner, every node, the recorder; the simulator
-as fast as possible, so simulated time runs well ahead of the wall clock). From its bag:
+One short session of the small casing (the runner, every node, the recorder; the last rings
+of the plan, the simulator as fast as possible, its time line starting at ``CLOCK_START``, 25
+years before the wall clock). From its bag:
 
 - ``/tf``, ``/tf_static`` and ``robot_description`` are there, the description is the URDF
   of the simulated robot, and the scanner pose composed from TF (world -> ... -> tool0 ->
@@ -9,15 +10,14 @@ as fast as possible, so simulated time runs well ahead of the wall clock). From 
   tracker's noise (3e-5 m, 5e-6 rad per axis);
 - one time line: every header stamp of every message lies within ``TOLERANCE`` of the
   recorder's receive time, and every receive time within the bag's ``/clock`` range; the
-  session ran ahead of the wall clock by far more than the tolerance, so a wall-clock stamp
-  (the io node off ``use_sim_time``) cannot pass.
+  time line starts at ``CLOCK_START``, so a wall-clock stamp (a node off ``use_sim_time``,
+  or a recorder stamping wall time) is off by 25 years and cannot pass.
 
 ``CASESCAN_SCENE_BAG=<bag dir>`` also checks that bag (e.g. the demo's).
 """
 from __future__ import annotations
 
 import os
-import time
 from pathlib import Path
 
 import numpy as np
@@ -29,19 +29,24 @@ from test_session_system import finish, start_session
 #: Largest header stamp - receive time allowed, simulated s (DDS and queue latency, scaled
 #: by how far the simulator runs ahead of real time).
 TOLERANCE = 3.0
+#: First pose of the session (the small casing's plan has 229 poses).
+START_INDEX = 190
 #: Tracker noise bounds (sigma 3e-5 m and 5e-6 rad per axis, 6 sigma of the 3D norm).
 POSITION_BOUND = 6 * 3e-5 * np.sqrt(3)
 ANGLE_BOUND = 6 * 5e-6 * np.sqrt(3)
 
 
-def check_bag(bag: Path) -> dict:
-    """Every scene and time-line check on one session bag; returns figures for the log."""
+def check_bag(bag: Path, sample: int = 50) -> dict:
+    """Every scene and time-line check on one session bag; returns figures for the log.
+
+    :param sample: decode every ``sample``-th message in full (all stamps are checked).
+    """
     from casescan_scanner_sim.core.robot_model import DEFAULT_SCANNER_MOUNT, build_urdf
 
-    data = sc.SceneBag.read(bag)
+    data = sc.SceneBag.read(bag, sample=sample)
     for topic in ('/tf', '/tf_static', 'robot_description', 'scanner_pose', 'joint_states',
                   'points', 'io/state', '/clock'):
-        assert data.messages.get(topic), f'{topic} missing from the bag'
+        assert len(data.times.get(topic, ())), f'{topic} missing from the bag'
     assert data.types['/tf'] == data.types['/tf_static'] == 'tf2_msgs/msg/TFMessage'
     description = data.messages['robot_description'][-1][1].data
     assert description == build_urdf(DEFAULT_SCANNER_MOUNT)
@@ -68,18 +73,42 @@ def check_bag(bag: Path) -> dict:
             'max_angle_error_rad': float(errors[:, 1].max()), 'clock': (c0, c1)}
 
 
+#: The simulated time line starts here (2001-09-09): 25 years before any wall-clock stamp, so
+#: a stamp off the simulated line (a node on the wall clock) is off by far more than any
+#: latency, however slowly the simulator runs on a loaded machine.
+CLOCK_START = 1.0e9
+
+
+def session_config(tmp: Path) -> Path:
+    """The shipped runner config with a simulator params file that sets ``clock_start``."""
+    import yaml
+
+    config_dir = sc.SRC / 'casescan_bringup' / 'config'
+    config = yaml.safe_load((config_dir / 'session.yaml').read_text())
+    sim = yaml.safe_load((config_dir / 'scanner_sim.yaml').read_text())
+    for section in sim.values():
+        section['ros__parameters']['clock_start'] = CLOCK_START
+    sim_file = tmp / 'scanner_sim.yaml'
+    sim_file.write_text(yaml.safe_dump(sim))
+    config['session']['nodes']['sim']['params_file'] = str(sim_file)
+    path = tmp / 'session.yaml'
+    path.write_text(yaml.safe_dump(config))
+    return path
+
+
+@pytest.mark.timeout(900)
 def test_session_bag_has_the_scene_on_one_time_line(tmp_path: Path) -> None:
     out = tmp_path / 'session'
-    t0 = time.monotonic()
-    proc = start_session(out)
-    code, _, err = finish(proc, 900)
-    wall = time.monotonic() - t0
+    # the last rings of the small casing's plan only: a short session
+    proc = start_session(out, '--no-report', '--config', str(session_config(tmp_path)),
+                         '--start-index', str(START_INDEX))
+    code, _, err = finish(proc, 800)
     assert code == 0, err[-4000:]
-    figures = check_bag(out / 'bag')
+    figures = check_bag(out / 'bag', sample=5)
     c0, c1 = figures['clock']
-    # the oracle can tell the clocks apart: simulated time ran ahead of the whole runner's
-    # wall time by far more than the tolerance
-    assert (c1 - c0) - wall > 5 * TOLERANCE, (c1 - c0, wall)
+    # the bag's time line is the simulator's: it starts at clock_start
+    assert CLOCK_START <= c0 < CLOCK_START + 120.0, c0
+    assert c1 - c0 > 10.0
 
 
 @pytest.mark.skipif(not os.environ.get('CASESCAN_SCENE_BAG'),

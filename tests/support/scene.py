@@ -9,7 +9,7 @@ from __future__ import annotations
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Iterator, Optional
 
 import numpy as np
 
@@ -38,60 +38,104 @@ def headers(msg: Any) -> Iterator[Any]:
                 yield item.header
 
 
+def _header_offset(typestore: Any, msgtype: str) -> Optional[int]:
+    """Byte offset of the first stamp of a ``msgtype`` CDR message, or None (no header).
+
+    A message whose first field is a std_msgs/Header has its stamp (int32 sec, uint32 nanosec)
+    right after the 4-byte CDR encapsulation header; one whose first field is a sequence of
+    such messages (TFMessage, MarkerArray) has it after the uint32 length too. A
+    rosgraph_msgs/Clock's value sits where a header stamp would.
+    """
+    fields = typestore.fielddefs[msgtype][1]
+    if not fields:
+        return None
+    name, (kind, desc) = fields[0]
+    if name == 'header' and desc == 'std_msgs/msg/Header' or msgtype == 'rosgraph_msgs/msg/Clock':
+        return 4
+    if kind.name == 'SEQUENCE' and desc[0][0].name == 'NAME':
+        inner = typestore.fielddefs[desc[0][1]][1]
+        if inner and inner[0][0] == 'header':
+            return 8
+    return None
+
+
 @dataclass
 class SceneBag:
     """What a session bag holds, read with rosbags.
 
-    :ivar messages: topic (relative to the namespace) -> list of (receive time s, message).
+    Every message's receive time and first header stamp come from its raw bytes (fast);
+    messages are decoded in full only for the small latched topics, every ``sample``-th
+    message of the others, and the ``/tf`` messages that match a decoded ``scanner_pose``.
+
+    :ivar times: topic (relative to the namespace) -> (N, 2) receive time and first header
+        stamp (NaN when the type has no header or an empty sequence), simulated s.
+    :ivar messages: topic -> list of (receive time s, decoded message) of the decoded ones.
     :ivar types: topic -> message type.
+    :ivar tf_by_stamp: (sec, nanosec) -> decoded ``/tf`` message at that stamp (only those
+        matching a decoded ``scanner_pose``).
     """
 
+    times: dict[str, np.ndarray] = field(default_factory=dict)
     messages: dict[str, list[tuple[float, Any]]] = field(default_factory=dict)
     types: dict[str, str] = field(default_factory=dict)
+    tf_by_stamp: dict[tuple[int, int], Any] = field(default_factory=dict)
+
+    #: Topics decoded in full (few messages).
+    FULL = ('/tf_static', 'robot_description', 'scan_plan', 'scan_path')
 
     @classmethod
-    def read(cls, bag: Path, namespace: str = '/casescan', skip: tuple = ('points',)
-             ) -> 'SceneBag':
-        """Read every message (``skip``: topics whose bodies are not decoded, e.g. clouds:
-        only their headers are kept, decoded from the raw bytes' leading Header)."""
+    def read(cls, bag: Path, namespace: str = '/casescan', sample: int = 50,
+             skip: tuple = ('points',)) -> 'SceneBag':
+        """Read the bag.
+
+        :param sample: decode every ``sample``-th message of the other topics.
+        :param skip: topics never decoded in full (clouds: their stamps come from the raw
+            bytes alone).
+        """
         from rosbags.highlevel import AnyReader
 
         out = cls()
-        with AnyReader([Path(bag)], default_typestore=_typestore()) as reader:
+        times: dict[str, list[tuple[float, float]]] = {}
+        tf_raw: dict[tuple[int, int], tuple[Any, bytes]] = {}
+        wanted: list[tuple[int, int]] = []
+        store = _typestore()
+        offsets: dict[str, Optional[int]] = {}
+        with AnyReader([Path(bag)], default_typestore=store) as reader:
             for conn, t_ns, raw in reader.messages():
                 topic = conn.topic
                 if topic.startswith(namespace + '/'):
                     topic = topic[len(namespace) + 1:]
                 out.types[topic] = conn.msgtype
-                if topic in skip:
-                    # a message that starts with a std_msgs/Header: its stamp follows the
-                    # 4-byte CDR encapsulation header (int32 sec, uint32 nanosec)
-                    sec, nsec = struct.unpack_from('<iI', raw, 4)
-                    msg: Any = _HeaderOnly(_Header(_Time(sec, nsec)))
-                else:
+                if conn.msgtype not in offsets:
+                    offsets[conn.msgtype] = _header_offset(store, conn.msgtype)
+                at = offsets[conn.msgtype]
+                stamp = float('nan')
+                key = None
+                if at is not None and len(raw) >= at + 8 and \
+                        (at == 4 or struct.unpack_from('<I', raw, 4)[0] > 0):
+                    key = struct.unpack_from('<iI', raw, at)
+                    stamp = key[0] + 1e-9 * key[1]
+                rows = times.setdefault(topic, [])
+                rows.append((t_ns * 1e-9, stamp))
+                if topic == '/tf' and key is not None:
+                    tf_raw[key] = (conn, raw)
+                decode = topic in cls.FULL or (
+                    topic not in skip and topic != '/tf' and (len(rows) - 1) % sample == 0)
+                if decode:
                     msg = reader.deserialize(raw, conn.msgtype)
-                out.messages.setdefault(topic, []).append((t_ns * 1e-9, msg))
+                    out.messages.setdefault(topic, []).append((t_ns * 1e-9, msg))
+                    if topic == 'scanner_pose':
+                        wanted.append(key)
+            for key in wanted:
+                if key in tf_raw:
+                    conn, raw = tf_raw[key]
+                    out.tf_by_stamp[key] = reader.deserialize(raw, conn.msgtype)
+        out.times = {t: np.array(rows, dtype=float) for t, rows in times.items()}
         return out
 
     def clock(self) -> np.ndarray:
         """(K, 2) receive time and /clock value of every /clock message, s."""
-        return np.array([(r, stamp_s(m.clock)) for r, m in self.messages.get('/clock', [])])
-
-
-@dataclass
-class _Time:
-    sec: int
-    nanosec: int
-
-
-@dataclass
-class _Header:
-    stamp: _Time
-
-
-@dataclass
-class _HeaderOnly:
-    header: _Header
+        return self.times['/clock']
 
 
 def matrix(transform: Any) -> np.ndarray:
@@ -104,7 +148,7 @@ def matrix(transform: Any) -> np.ndarray:
 
 
 def lookup(edges: dict[str, Any], root: str, frame: str) -> np.ndarray:
-    """root <- frame through edges child -> TransformStamped (walking to the parents)."""
+    """Return root <- frame through edges child -> TransformStamped (walking to the parents)."""
     T = np.eye(4)
     seen = set()
     while frame != root:
@@ -128,14 +172,13 @@ def scanner_pose_errors(bag: SceneBag, world: str = 'world', workpiece: str = 'w
     for _, msg in bag.messages['/tf_static']:
         for t in msg.transforms:
             static[t.child_frame_id] = t
-    by_stamp: dict[tuple, Any] = {}
-    for _, msg in bag.messages['/tf']:
-        key = (msg.transforms[0].header.stamp.sec, msg.transforms[0].header.stamp.nanosec)
-        by_stamp[key] = msg
+    by_stamp = bag.tf_by_stamp
     errors = []
     for _, pose in bag.messages['scanner_pose']:
         key = (pose.header.stamp.sec, pose.header.stamp.nanosec)
-        dyn = by_stamp[key]
+        dyn = by_stamp.get(key)
+        if dyn is None:
+            raise KeyError(f'no /tf at the stamp of scanner_pose {key}')
         edges = dict(static)
         edges.update({t.child_frame_id: t for t in dyn.transforms})
         T = np.linalg.inv(lookup(edges, world, workpiece)) @ lookup(edges, world, scanner)
@@ -149,20 +192,26 @@ def scanner_pose_errors(bag: SceneBag, world: str = 'world', workpiece: str = 'w
 def time_line(bag: SceneBag) -> dict[str, Any]:
     """How every stamp of the bag sits on the simulated time line of its /clock.
 
-    :returns: ``clock`` (first, last /clock value), ``wall_span`` (the clock messages'
-        receive-time span is simulated too, so this is the recorder's view), and per topic
-        the worst ``stamp - receive`` offsets (header stamps against the recorder's receive
-        time on the simulated clock) and the receive times' range.
+    :returns: ``clock`` (first, last /clock value), ``clock_receive_offset`` (largest
+        |receive time - value| of the /clock messages: the recorder's clock against the
+        simulator's), and per topic ``count``, ``receive`` (range of the receive times) and
+        ``offset`` (range of header stamp - receive time over every message's first stamp
+        and every header of the decoded ones; None without headers).
     """
     clock = bag.clock()
     out: dict[str, Any] = {'clock': (float(clock[:, 1].min()), float(clock[:, 1].max())),
                            'clock_receive_offset': float(np.abs(clock[:, 0] - clock[:, 1])
                                                          .max()),
                            'topics': {}}
-    for topic, items in bag.messages.items():
-        offsets = [stamp_s(h.stamp) - r for r, m in items for h in headers(m)]
-        receive = [r for r, _ in items]
+    for topic, rows in bag.times.items():
+        if topic == '/clock':
+            offsets = []
+        else:
+            offsets = list(rows[:, 1][np.isfinite(rows[:, 1])] - rows[:, 0][
+                np.isfinite(rows[:, 1])])
+        offsets += [stamp_s(h.stamp) - r for r, m in bag.messages.get(topic, [])
+                    for h in headers(m)]
         out['topics'][topic] = {
-            'count': len(items), 'receive': (min(receive), max(receive)),
+            'count': len(rows), 'receive': (float(rows[:, 0].min()), float(rows[:, 0].max())),
             'offset': (min(offsets), max(offsets)) if offsets else None}
     return out
