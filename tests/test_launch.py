@@ -168,8 +168,8 @@ def test_record_uses_the_project_recorder_and_stops_the_launch_when_it_exits(
     assert type(shutdown).__name__ == 'Shutdown' and 'recorder' in shutdown.kwargs['reason']
 
 
-def test_missing_recorders_stop_the_launch_with_the_reason(launch_file, monkeypatch,
-                                                            tmp_path) -> None:
+def test_missing_recorders_stop_the_launch_with_the_reason(
+        launch_file, monkeypatch, tmp_path) -> None:
     monkeypatch.setattr(launch_file, 'get_package_prefix', lambda pkg: str(tmp_path))
     with pytest.raises(launch_file.LaunchError, match='casescan recorder .* not installed'):
         _actions(launch_file, record='true')

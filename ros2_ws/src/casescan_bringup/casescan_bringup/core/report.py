@@ -24,6 +24,8 @@ from ..errors import ReportError
 from . import figures
 from .coverage import INNER, OUTER, STRAY, WallCoverage, classify_points, wall_coverage
 from .design import DesignCasing
+from .heatmap import heat_maps, write_heat_maps
+from .report_html import report_html
 from .surfaces import SectionReport, design_surface_of, section_report
 from .thickness import ThicknessMap, wall_thickness
 
@@ -280,6 +282,14 @@ def markdown(summary: dict[str, Any], figure_names: Sequence[str]) -> str:
                       'were lost.']
     lines += _session_lines(summary)
     lines += ['', '## Figures', ''] + [f'![{n}]({n})' for n in figure_names]
+    heat = summary.get('heatmaps')
+    if heat:
+        names = [n for k, n in (summary.get('files') or {}).items() if 'heatmap' in k]
+        lines += ['', '## Heat maps on the part', '',
+                  'The casing mesh coloured by coverage and by thickness deviation (measured - '
+                  f"design, ±{heat['thickness_deviation']['limit_m'] * 1e6:g} µm), each vertex "
+                  'with the value of its map cell: ' + ', '.join(f'`{n}`' for n in names)
+                  + '; an interactive 3D view in `report.html`.']
     return '\n'.join(lines) + '\n'
 
 
@@ -378,8 +388,14 @@ def _session_lines(summary: dict[str, Any]) -> list[str]:
     return lines
 
 
-def write_report(report: SessionReport, out_dir: Path, ply: bool = True) -> dict[str, Path]:
-    """Write summary JSON, Markdown, figures and (optionally) the PLY cloud into ``out_dir``.
+def write_report(report: SessionReport, out_dir: Path, ply: bool = True,
+                 heat: bool = True) -> dict[str, Path]:
+    """Write summary JSON, Markdown, figures, the PLY cloud and the heat maps into ``out_dir``.
+
+    Files: ``summary.json``, ``report.md``, PNG figures, ``points.ply`` (``ply``), the heat
+    maps ``coverage_heatmap.ply/.glb`` and ``thickness_heatmap.ply/.glb`` (``heat``; the
+    parametric cone's report: :mod:`casescan_bringup.core.heatmap`) and the self-contained
+    ``report.html`` (:mod:`casescan_bringup.core.report_html`).
 
     :returns: name -> path of every file written.
     """
@@ -404,10 +420,19 @@ def write_report(report: SessionReport, out_dir: Path, ply: bool = True) -> dict
             out / 'thickness_deviation.png', report.thickness)
     if ply:
         files['ply'] = write_ply(out / 'points.ply', report.points, report.intensity)
+    figure_files = {k: p for k, p in files.items() if p.suffix == '.png'}
+    maps = heat_maps(report) if heat else None
+    if maps is not None:
+        files.update(write_heat_maps(maps, out))
+        report.summary['heatmaps'] = {**maps.scales(), 'covered_by_colour': {
+            s: maps.covered_fraction_by_colour(s) for s in report.walls}}
+    page = out / 'report.html'
+    page.write_text(report_html(report.summary, figure_files, maps), encoding='utf-8')
+    files['html'] = page
     report.summary['write_time_s'] = time.perf_counter() - t0
     report.summary['files'] = {k: v.name for k, v in files.items()}
     md = out / 'report.md'
-    md.write_text(markdown(report.summary, [p.name for k, p in files.items() if k != 'ply']))
+    md.write_text(markdown(report.summary, [p.name for p in figure_files.values()]))
     files['markdown'] = md
     js = out / 'summary.json'
     js.write_text(json.dumps(report.summary, indent=2, default=float))
