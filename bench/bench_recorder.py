@@ -1,7 +1,7 @@
 """Benchmark: whether the recorder keeps up with PointCloud2 at 480,000 points/s.
 
 Starts the recorder executable and a publisher process that sends PointCloud2 messages
-(x, y, z, intensity float32 + ring uint16, 18 bytes a point) at ``--rate`` points/s in
+(the simulator's layout: x, y, z, intensity float32 + ring uint16, 20 bytes a point) at ``--rate`` points/s in
 ``--frame-rate`` messages/s for ``--seconds`` of wall time, then stops the recorder with SIGTERM
 and reads the bag back. Prints a table: sent, received, written, lost, queue depth, RSS.
 
@@ -31,12 +31,13 @@ node = rclpy.create_node('bench_cloud_publisher')
 pub = node.create_publisher(PointCloud2, '/bench/points',
                             QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE))
 n = int(round(rate / frame_rate))
-rec = np.zeros(n, dtype=[('x', '<f4'), ('y', '<f4'), ('z', '<f4'), ('intensity', '<f4'),
-                         ('ring', '<u2')])
+from casescan_scanner_sim.core.pointcloud import LAYOUT
+rec = np.zeros(n, dtype=LAYOUT.dtype)
 rec['x'] = np.random.default_rng(0).random(n)
-msg = PointCloud2(height=1, width=n, point_step=18, row_step=18 * n, is_dense=True)
-msg.fields = [PointField(name=a, offset=o, datatype=d, count=1) for a, o, d in
-              (('x', 0, 7), ('y', 4, 7), ('z', 8, 7), ('intensity', 12, 7), ('ring', 16, 4))]
+msg = PointCloud2(height=1, width=n, point_step=LAYOUT.point_step,
+                  row_step=LAYOUT.row_step(n), is_dense=True)
+msg.fields = [PointField(name=f.name, offset=f.offset, datatype=f.datatype, count=f.count)
+              for f in LAYOUT.fields]
 msg.data = rec.tobytes()
 end = time.monotonic() + 20
 while pub.get_subscription_count() == 0 and time.monotonic() < end:

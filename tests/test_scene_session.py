@@ -8,8 +8,9 @@ years before the wall clock). From its bag:
   of the simulated robot, and the scanner pose composed from TF (world -> ... -> tool0 ->
   scanner, world -> positioner_base -> workpiece) equals every ``scanner_pose`` within the
   tracker's noise (3e-5 m, 5e-6 rad per axis);
-- one time line: every header stamp of every message lies within ``TOLERANCE`` of the
-  recorder's receive time, and every receive time within the bag's ``/clock`` range; the
+- one time line: every header stamp of every message (and every /clock value) lies between
+  ``LAG`` before and ``EARLY`` after the recorder's receive time, and every receive time in
+  the bag's simulated span (first /clock to the latest stamp); the
   time line starts at ``CLOCK_START``, so a wall-clock stamp (a node off ``use_sim_time``,
   or a recorder stamping wall time) is off by 25 years and cannot pass.
 
@@ -26,9 +27,13 @@ import pytest
 import support.scene as sc
 from test_session_system import finish, start_session
 
-#: Largest header stamp - receive time allowed, simulated s (DDS and queue latency, scaled
-#: by how far the simulator runs ahead of real time).
-TOLERANCE = 3.0
+#: Largest header stamp - receive time allowed, simulated s: a message is not received
+#: before it is stamped, but the recorder's copy of the clock (its /clock subscription,
+#: depth 1) may trail the simulator by DDS latency.
+EARLY = 1.0
+#: Largest receive time - header stamp allowed, simulated s: the recorder works through a
+#: backlog on a loaded machine (3.6 s seen at load 15) while its clock is the newest /clock.
+LAG = 20.0
 #: First pose of the session (the small casing's plan has 229 poses).
 START_INDEX = 190
 #: Tracker noise bounds (sigma 3e-5 m and 5e-6 rad per axis, 6 sigma of the 3D norm).
@@ -58,17 +63,17 @@ def check_bag(bag: Path, sample: int = 50) -> dict:
     assert errors[:, 0].mean() > 1e-6
 
     line = sc.time_line(data)
-    c0, c1 = line['clock']
+    c0 = line['clock'][0]
+    c1 = max([line['clock'][1]] + [t['stamps'][1] for t in line['topics'].values()
+                                   if t['stamps'] is not None])
     bad = {}
     for topic, t in line['topics'].items():
         r0, r1 = t['receive']
-        if r0 < c0 - TOLERANCE or r1 > c1 + TOLERANCE:
-            bad[topic] = f'receive times {r0:.3f}..{r1:.3f} outside /clock {c0:.3f}..{c1:.3f}'
-        if t['offset'] is not None and max(abs(t['offset'][0]), abs(t['offset'][1])) \
-                > TOLERANCE:
+        if r0 < c0 - EARLY or r1 > c1 + EARLY:
+            bad[topic] = f'receive times {r0:.3f}..{r1:.3f} outside {c0:.3f}..{c1:.3f}'
+        if t['offset'] is not None and not -LAG <= t['offset'][0] <= t['offset'][1] <= EARLY:
             bad[topic] = f'stamp - receive {t["offset"][0]:.3f}..{t["offset"][1]:.3f} s'
     assert not bad, bad
-    assert line['clock_receive_offset'] < TOLERANCE
     return {'poses': len(errors), 'max_position_error_m': float(errors[:, 0].max()),
             'max_angle_error_rad': float(errors[:, 1].max()), 'clock': (c0, c1)}
 

@@ -192,26 +192,23 @@ def scanner_pose_errors(bag: SceneBag, world: str = 'world', workpiece: str = 'w
 def time_line(bag: SceneBag) -> dict[str, Any]:
     """How every stamp of the bag sits on the simulated time line of its /clock.
 
-    :returns: ``clock`` (first, last /clock value), ``clock_receive_offset`` (largest
-        |receive time - value| of the /clock messages: the recorder's clock against the
-        simulator's), and per topic ``count``, ``receive`` (range of the receive times) and
-        ``offset`` (range of header stamp - receive time over every message's first stamp
-        and every header of the decoded ones; None without headers).
+    :returns: ``clock`` (first, last /clock value) and per topic ``count``, ``receive``
+        (range of the receive times), ``stamps`` (range of the first header stamps; of the
+        values for /clock; None without headers) and ``offset`` (range of header stamp -
+        receive time over every message's first stamp and every header of the decoded ones;
+        None without headers).
     """
     clock = bag.clock()
     out: dict[str, Any] = {'clock': (float(clock[:, 1].min()), float(clock[:, 1].max())),
-                           'clock_receive_offset': float(np.abs(clock[:, 0] - clock[:, 1])
-                                                         .max()),
                            'topics': {}}
     for topic, rows in bag.times.items():
-        if topic == '/clock':
-            offsets = []
-        else:
-            offsets = list(rows[:, 1][np.isfinite(rows[:, 1])] - rows[:, 0][
-                np.isfinite(rows[:, 1])])
+        known = np.isfinite(rows[:, 1])
+        offsets = list(rows[known, 1] - rows[known, 0])
         offsets += [stamp_s(h.stamp) - r for r, m in bag.messages.get(topic, [])
                     for h in headers(m)]
         out['topics'][topic] = {
             'count': len(rows), 'receive': (float(rows[:, 0].min()), float(rows[:, 0].max())),
+            'stamps': (float(rows[known, 1].min()), float(rows[known, 1].max()))
+            if known.any() else None,
             'offset': (min(offsets), max(offsets)) if offsets else None}
     return out

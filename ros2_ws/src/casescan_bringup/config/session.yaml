@@ -8,7 +8,7 @@ session:
   method: model                 # planner method: paper | model | optimized
   surfaces: both                # outer | inner | both
   cell_file: ''                 # cell file (YAML, docs/cells.md) of planner and simulator; '' = default cell
-  # Below the scanner's 480,000 points/s to keep the bag small (about 18 bytes per point).
+  # Below the scanner's 480,000 points/s to keep the bag small (20 bytes per point).
   point_rate: 60000.0
   time_scale: 0.0               # 0 = as fast as possible, 1 = real time
   start_index: 0                # first pose of the plan to run (resume)

@@ -6,7 +6,7 @@ a mail attachment or a USB stick. The viewer draws the casing mesh with the vert
 of :mod:`casescan_bringup.core.heatmap` (coverage or thickness deviation, switchable),
 lit by a head light, first seen from the largest uncovered region; drag turns the part
 about its axis and tilts it, the wheel zooms, a double click resets the view
-(``report.html#thickness`` opens on the thickness map).
+(``report.html#thickness`` or ``report.html?map=thickness`` opens on the thickness map).
 """
 from __future__ import annotations
 
@@ -129,8 +129,9 @@ _JS = r"""
   }
   var home = {az: D.view.azimuth, el: D.view.elevation, dist: D.view.distance};
   var cam = {az: home.az, el: home.el, dist: home.dist};
-  // report.html#thickness opens on the thickness map
-  var hash = window.location.hash.slice(1);
+  // report.html#thickness or report.html?map=thickness opens on the thickness map
+  var hash = window.location.hash.slice(1) ||
+    (window.location.search.match(/[?&]map=(\w+)/) || [])[1] || '';
   var current = cols[hash] ? hash : D.initial, pending = false;
   function draw() {
     pending = false;
