@@ -39,9 +39,10 @@ def test_setup_sh_is_idempotent() -> None:
 
 
 def test_casescan_commands_on_path() -> None:
-    """After sourcing, casescan-report and casescan-session run from any folder."""
+    """After sourcing, casescan-report, casescan-session and casescan-plan run anywhere."""
     result = _clean_shell(f'source {ROOT}/setup.sh && casescan-report --help && '
-                          'casescan-session --help')
+                          'casescan-session --help && casescan-plan --help')
     assert result.returncode == 0, result.stderr
     assert 'usage: casescan-report' in result.stdout
+    assert 'usage: casescan-plan' in result.stdout
     assert 'usage: session' in result.stdout

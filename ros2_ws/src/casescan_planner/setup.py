@@ -25,7 +25,8 @@ setup(
         "planner node."),
     license='Apache-2.0',
     entry_points={
-        'console_scripts': ['planner_node = casescan_planner.planner_node:main'],
+        'console_scripts': ['planner_node = casescan_planner.planner_node:main',
+                            'casescan-plan = casescan_planner.plan_cli:main'],
         # planning methods (casescan_planner.core.methods): name = method name
         'casescan_planner.methods': [
             'paper = casescan_planner.core.ring_methods:PaperMethod',
