@@ -1,7 +1,8 @@
 """Benchmark: whether the recorder keeps up with PointCloud2 at 480,000 points/s.
 
 Starts the recorder executable and a publisher process that sends PointCloud2 messages
-(the simulator's layout: x, y, z, intensity float32 + ring uint16, 20 bytes a point) at ``--rate`` points/s in
+(the simulator's layout: x, y, z, intensity float32 + ring uint16,
+20 bytes a point) at ``--rate`` points/s in
 ``--frame-rate`` messages/s for ``--seconds`` of wall time, then stops the recorder with SIGTERM
 and reads the bag back. Prints a table: sent, received, written, lost, queue depth, RSS.
 

@@ -77,7 +77,7 @@ def _installed(package):
 
 
 def recorder_actions(recorder, bag_dir, sim_time):
-    """The recording actions of ``recorder``, checked to be runnable here.
+    """Return the recording actions of ``recorder``, checked to be runnable here.
 
     :raises LaunchError: when the recorder is not installed (the launch stops).
     """

@@ -64,7 +64,7 @@ def named_casing(name: str) -> Any:
 
 
 def _option_value(text: str) -> Any:
-    """A ``--option`` value as YAML (numbers, true/false, [lists]); plain text otherwise."""
+    """Read a ``--option`` value as YAML (numbers, true/false, [lists]); plain text otherwise."""
     try:
         return yaml.safe_load(text)
     except yaml.YAMLError:
@@ -86,7 +86,7 @@ def parse_options(items: Sequence[str]) -> Dict[str, Any]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The command-line parser (every option with its help)."""
+    """Return the command-line parser (every option with its help)."""
     methods = method_names()
     parser = argparse.ArgumentParser(
         prog='casescan-plan',
@@ -200,7 +200,7 @@ def casing_text(casing: Any) -> str:
 
 
 def summary_dict(plan: Any, casing: Any, cell: Any, files: Dict[str, str]) -> Dict[str, Any]:
-    """The printed summary as a JSON-ready mapping."""
+    """Return the printed summary as a JSON-ready mapping."""
     ident = cell.identity
     return {'summary': plan.summary(), 'casing': casing_text(casing),
             'method': plan.method, 'rings': len(plan.rings),
