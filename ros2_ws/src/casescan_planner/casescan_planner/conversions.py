@@ -459,7 +459,8 @@ def plan_markers(plan: ScanPlan, stamp: Optional[Time] = None, frame_id: str = '
     Marker 0 is DELETEALL (clears markers of an older plan). The path is a LINE_STRIP with
     per-vertex colours (scan green, adjust/rise blue, approach/retreat grey); each ring has a
     TEXT_VIEW_FACING label; the casing outline is a LINE_LIST of the outer and inner rim
-    circles and 24 generatrices.
+    circles and 24 generatrices, and the casing's solid a TRIANGLE_LIST
+    (:func:`casing_mesh_marker`).
 
     :param plan: the plan.
     :param stamp: header stamp.
@@ -513,4 +514,41 @@ def plan_markers(plan: ScanPlan, stamp: Optional[Time] = None, frame_id: str = '
         pts.append(Point(x=r1 * math.cos(a), y=r1 * math.sin(a), z=float(cone.height)))
     outline.points = pts
     out.markers.append(outline)
+    solid = casing_mesh_marker(plan.casing, header, namespace + '/casing_mesh')
+    if solid is not None:
+        out.markers.append(solid)
     return out
+
+
+#: Mesh spacing of the casing's mesh marker, m (the paper's casing: about 8000 triangles).
+MARKER_MESH_SPACING = 0.04
+#: Largest triangle count of a casing mesh marker (a finer mesh casing gets the outline only).
+MARKER_MAX_FACES = 20000
+
+
+def casing_mesh_marker(casing: Any, header: Header, namespace: str) -> Optional[Marker]:
+    """Return the casing's solid as a TRIANGLE_LIST marker (id 3), or None when too large.
+
+    The mesh is ``casing.mesh(MARKER_MESH_SPACING)`` (a mesh casing: its own mesh), in the
+    plan's frame (the workpiece), one translucent colour.
+
+    :param casing: the plan's casing.
+    :param header: header of the markers.
+    :param namespace: marker namespace.
+    :returns: the marker; None for a mesh over :data:`MARKER_MAX_FACES` triangles or a casing
+        without a mesh.
+    """
+    try:
+        mesh = casing.mesh(MARKER_MESH_SPACING)
+    except (AttributeError, PlannerError):
+        return None
+    if len(mesh.faces) > MARKER_MAX_FACES:
+        return None
+    marker = Marker(header=header, ns=namespace, id=3, type=Marker.TRIANGLE_LIST,
+                    action=Marker.ADD)
+    marker.pose.orientation.w = 1.0
+    marker.scale = Vector3(x=1.0, y=1.0, z=1.0)
+    marker.color = _color(0.75, 0.75, 0.78, 0.6)
+    corners = np.asarray(mesh.vertices, dtype=float)[np.asarray(mesh.faces).reshape(-1)]
+    marker.points = [Point(x=x, y=y, z=z) for x, y, z in corners.tolist()]
+    return marker

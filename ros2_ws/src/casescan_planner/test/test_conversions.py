@@ -261,3 +261,31 @@ def test_section_list_casing_travels_as_its_definition():
     msg.sections = '{"name": "x"}'
     with pytest.raises(PlannerError, match='CasingGeometry.sections'):
         casing_from_msg(msg)
+
+
+def test_plan_markers_hold_the_casing_solid():
+    """The TRIANGLE_LIST marker is the casing's closed solid: its triangles' area and
+    enclosed volume (divergence theorem, computed here) are the wall's, in the plan frame."""
+    from visualization_msgs.msg import Marker
+
+    from casescan_planner.conversions import plan_markers
+    casing = ConeCasing(bottom_radius=0.3, height=0.2, cone_angle=math.radians(7.0),
+                        wall_thickness=0.004)
+    plan = plan_scan(casing, paper_scanner(), PlanOptions(method='model'))
+    markers = plan_markers(plan).markers
+    (solid,) = [m for m in markers if m.type == Marker.TRIANGLE_LIST]
+    tri = np.array([(p.x, p.y, p.z) for p in solid.points]).reshape(-1, 3, 3)
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]),
+                                axis=1).sum()
+    volume = np.einsum('ij,ij->i', tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum() / 6.0
+    r0, r1 = casing.outer_radius(0.0), casing.outer_radius(casing.height)
+    t = casing.wall_thickness / math.cos(casing.cone_angle)        # radial wall
+    slant = casing.height / math.cos(casing.cone_angle)
+    # two conical walls + two annular ends; the walls are polygons of 4 cm sides (-0.3 %)
+    expected_area = (math.pi * (r0 + r1) * slant + math.pi * (r0 + r1 - 2 * t) * slant
+                     + math.pi * (r0 ** 2 - (r0 - t) ** 2) + math.pi * (r1 ** 2 - (r1 - t) ** 2))
+    frustum = lambda a, b: math.pi * casing.height * (a * a + a * b + b * b) / 3.0  # noqa: E731
+    expected_volume = frustum(r0, r1) - frustum(r0 - t, r1 - t)
+    assert area == pytest.approx(expected_area, rel=1e-2)
+    assert volume == pytest.approx(expected_volume, rel=1e-2)
+    assert solid.header.frame_id == markers[1].header.frame_id
