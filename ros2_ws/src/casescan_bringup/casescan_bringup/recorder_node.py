@@ -39,6 +39,7 @@ import math
 import os
 import queue
 import resource
+import struct
 import sys
 import threading
 import time
@@ -200,6 +201,8 @@ class RecorderNode(Node):
         # receive times on the node clock: simulated time with use_sim_time (as
         # `ros2 bag record --use-sim-time`); messages before the first /clock wait for it
         self._sim_time = uses_sim_time(self)
+        self._records_clock = any(spec.name == '/clock' for spec in self.specs)
+        self._sim_latest = 0
         self._early: list[tuple[str, bytes]] = []
         self.started = time.time()
         self._closed = False
@@ -252,21 +255,23 @@ class RecorderNode(Node):
         """Return the bag's receive time of a message, ns; None before the first ``/clock``.
 
         When DDS received the message (``received_timestamp``), not when it was taken (the
-        taker takes every :data:`TAKE_PERIOD` s; topic order within a round is not arrival
-        order). With ``use_sim_time``: on the simulated time line, the node clock's time
-        (the latest ``/clock``) less the wall time since the arrival, so arrival order across
-        topics is kept within a take round.
+        taker takes every :data:`TAKE_PERIOD` s and hands a round's messages on in arrival
+        order). With ``use_sim_time``: the simulated time of the last ``/clock`` message that
+        arrived before it (the recorded ``/clock`` itself; the node clock when ``/clock`` is
+        not recorded), as a clock following ``/clock`` would read on arrival.
         """
-        received = int(info.get('received_timestamp') or 0) or time.time_ns()
         if not self._sim_time:
-            return received
-        now = self.get_clock().now().nanoseconds
-        if not now:
-            return None
-        return max(1, now - max(0, time.time_ns() - received))
+            return int(info.get('received_timestamp') or 0) or time.time_ns()
+        if self._records_clock:
+            return self._sim_latest or None
+        return self.get_clock().now().nanoseconds or None
 
     def _callback(self, topic: str) -> Any:
         def on_message(data: bytes, info: dict[str, Any]) -> None:
+            if topic == '/clock' and len(data) >= 12:
+                # rosgraph_msgs/Clock: int32 sec, uint32 nanosec after the CDR header
+                sec, nsec = struct.unpack_from('<iI', data, 4)
+                self._sim_latest = max(self._sim_latest, sec * 1_000_000_000 + nsec)
             stamp = self._receive_stamp(info)
             size = len(data)
             with self._lock:
@@ -332,6 +337,7 @@ class RecorderNode(Node):
         pairs = list(zip(self._subs, self._takers))
         while self._taking.is_set():
             time.sleep(TAKE_PERIOD)
+            taken_round = []
             for sub, on_message in pairs:
                 while self._taking.is_set():
                     try:
@@ -341,7 +347,12 @@ class RecorderNode(Node):
                         return
                     if taken is None:
                         break
-                    on_message(taken[0], taken[1])
+                    taken_round.append((int(taken[1].get('received_timestamp') or 0),
+                                        on_message, taken))
+            # arrival order across topics (a /clock is handled before what arrived after it)
+            taken_round.sort(key=lambda item: item[0])
+            for _, on_message, taken in taken_round:
+                on_message(taken[0], taken[1])
 
     def _check_cloud(self, topic: str, data: bytes) -> None:
         try:

@@ -154,3 +154,20 @@ def test_one_cell_file_for_planner_and_simulator(tmp_path, monkeypatch) -> None:
         load_config(config_dir / 'session.yaml', {'cell_file': str(bad)})
     with pytest.raises(SessionError, match='cannot read cell file'):
         load_config(config_dir / 'session.yaml', {'cell_file': str(tmp_path / 'none.yaml')})
+
+
+@pytest.mark.parametrize('time_scale, follows', [(0.0, True), (4.0, True), (1.0, False)])
+def test_one_time_base_for_the_session(tmp_path, time_scale, follows) -> None:
+    """Off real time the simulator publishes /clock: recorder, io and planner follow it
+    (use_sim_time), the simulator never does (it is the clock)."""
+    from casescan_bringup.core.sessionconf import load_config
+    from casescan_bringup.session import node_commands, share_dir
+
+    config = load_config(share_dir() / 'session.yaml', {'time_scale': time_scale})
+    commands = {label: argv for label, _, argv in node_commands(
+        config, '/t', tmp_path / 'bag', share_dir())}
+    assert set(commands) == {'recorder', 'io', 'sim', 'planner'}
+    for label, argv in commands.items():
+        params = [argv[i + 1] for i, a in enumerate(argv) if a == '-p']
+        expected = follows and label != 'sim'
+        assert f'use_sim_time:={str(expected).lower()}' in params, (label, params)
