@@ -1,7 +1,8 @@
 """The session runner's process lifetime: killed, hung up, interrupted; nothing left behind.
 
-- SIGKILL of the runner (it cannot stop anything itself): its children get SIGTERM from Linux
-  (parent-death signal) and end within seconds; the recorder closes its bag; every cloud this
+- SIGKILL of the runner (it cannot stop anything itself): its children get the parent-death
+  signal from Linux (repeated as each of its threads ends) and end within seconds; the
+  recorder drains and closes its bag; every cloud this
   test saw published before the kill is in the bag; ``casescan-report`` makes a report from
   it; a new session in the same namespace, started right after the kill, runs.
 - SIGINT of that new session mid-scan: exit 130, every cloud the simulator published (the
@@ -32,6 +33,8 @@ _print_table = rh.table_fixture(TABLE)
 NS = '/casescan'
 #: The runner's children must be gone this soon after its death ("within a few seconds").
 CHILDREN_GONE_S = 10.0
+#: "Mid-scan": this many clouds of the session seen by the test before it is stopped.
+MID_SCAN_CLOUDS = 20
 
 
 class CloudWatcher:
@@ -106,7 +109,10 @@ def test_killed_runner_takes_its_children_and_a_new_session_starts(ros_node: rh.
             rec_log = (first.out / 'logs' / 'recorder.log').read_text(errors='replace')
             # the new session, started at once in the same namespace, gets to its scan
             second.wait_for('scan started', 240.0)
-            ros_node.spin_for(2.0)
+            # mid-scan: the simulator (it builds its world from the plan first) measures
+            n0 = len(watcher.stamps)
+            _spin_until(ros_node, lambda: len(watcher.stamps) >= n0 + MID_SCAN_CLOUDS, 120.0,
+                        'clouds of the new session')
             second.signal(signal.SIGINT)
             second_code = second.finish(120.0)
         finally:
@@ -140,14 +146,17 @@ def test_killed_runner_takes_its_children_and_a_new_session_starts(ros_node: rh.
     assert (tmp_path / 'report' / 'report.md').exists()
 
 
-def test_hang_up_stops_the_session_like_sigterm(tmp_path: Path) -> None:
+def test_hang_up_stops_the_session_like_sigterm(ros_node: rh.RosTestNode,
+                                                tmp_path: Path) -> None:
     """The terminal closes mid-scan: the runner stops cleanly, exit 130, nothing lost."""
     config = ss.session_config(tmp_path)
     out = tmp_path / 'session'
+    watcher = CloudWatcher(ros_node)
     run = ss.SessionRun(config, out, args=(*ss.QUICK, '--no-report'), terminal=True)
     try:
         run.wait_for('scan started', 240.0)
-        time.sleep(3.0)
+        _spin_until(ros_node, lambda: len(watcher.stamps) >= MID_SCAN_CLOUDS, 120.0,
+                    'clouds published')
         pids = run.pids()
         run.hang_up()
         code = run.finish(120.0)

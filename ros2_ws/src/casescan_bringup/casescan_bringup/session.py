@@ -11,9 +11,9 @@ the RAPID module of the cell (``<controller.module>.mod``) and ``plan.json`` (po
 position, quaternion and ``positioner_yaw``). SIGINT, SIGTERM or SIGHUP (the terminal
 closed; the runner's output then goes on in ``logs/session.log``) cancels the goal, closes
 the bag and stops every process; the exit code is then non-zero. A second signal cuts the
-waits of the stop short. The children get SIGTERM when the runner dies (parent-death
-signal), also when it is killed, so a new session can start at once; the bag of a killed
-session is readable (closed by the recorder, or recovered by ``casescan-report``).
+waits of the stop short. The children get a parent-death signal when the runner dies (they
+stop as on SIGTERM), also when it is killed, so a new session can start at once; the bag of
+a killed session is readable (closed by the recorder, or recovered by ``casescan-report``).
 
 A full disk: the recorder closes the bag before the disk is full (``recorder.min_free_bytes``)
 and exits with code 3; the runner stops the scan, says that the disk is full and exits 1.
@@ -163,7 +163,7 @@ class Session:
         #: Signals received (a second one cuts the drain short).
         self.interrupts = 0
         self.supervisor = Supervisor(self.env(), self.out / 'logs', self.out / 'pids.json',
-                                     preexec=parent_death_signal(signal.SIGTERM))
+                                     preexec=parent_death_signal())
         self.client = SessionClient(self.ns, self.check)
         #: One entry per execute_scan goal sent (see :class:`RunLog`).
         self.runs = RunLog()

@@ -1,12 +1,13 @@
 """The one ``main()`` of every casescan node: init, spin, clean stop on SIGINT, SIGTERM, SIGHUP.
 
-The stop signals (:data:`STOP_SIGNALS`: Ctrl-C, ``kill``, the terminal closed) are caught by
-Python handlers that do nothing themselves; the signal number reaches a helper thread through
-``signal.set_wakeup_fd`` at once, also while the main thread waits inside rcl. That thread runs
-the node's optional *drain* (the recorder keeps receiving what was published before the signal)
-and then shuts the context down, which ends the spin. A second signal during the drain cuts it
-short. No ``KeyboardInterrupt`` is ever raised, so no frame (a ``__del__`` in the middle of
-rclpy's teardown) is interrupted, and every stop is exit code 0 with no traceback.
+The stop signals (:data:`STOP_SIGNALS`: Ctrl-C, ``kill``, the terminal closed, the parent's
+death) are caught by Python handlers that do nothing themselves; the signal number reaches a
+helper thread through ``signal.set_wakeup_fd`` at once, also while the main thread waits inside
+rcl. That thread runs the node's optional *drain* (the recorder keeps receiving what was
+published before the signal) and then shuts the context down, which ends the spin. A second
+signal during the drain cuts it short (not a repeat of the parent-death signal). No
+``KeyboardInterrupt`` is ever raised, so no frame (a ``__del__`` in the middle of rclpy's
+teardown) is interrupted, and every stop is exit code 0 with no traceback.
 
 An error the node's constructor raises for bad start-up parameters is printed as one line and
 gives the node's error exit code. A node may ask for another exit code: it sets its attribute
@@ -25,8 +26,12 @@ from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedE
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-#: Signals that stop a node cleanly: interrupt (Ctrl-C), terminate, hang-up (terminal closed).
-STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+from casescan_common.core.processes import PARENT_DEATH_SIGNAL
+
+#: Signals that stop a node cleanly: interrupt (Ctrl-C), terminate, hang-up (terminal closed),
+#: and the parent-death signal of the session runner's children
+#: (:data:`~casescan_common.core.processes.PARENT_DEATH_SIGNAL`, whose repeats are ignored).
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, PARENT_DEATH_SIGNAL)
 
 #: A drain: called in a helper thread with the node and an event that is set when a second
 #: signal asks to stop at once; it returns when the node may stop (bounded by the node).
@@ -118,6 +123,7 @@ def run_node(make_node: Callable[[], Node], *, label: str,
     """
     node: Optional[Node] = None
     hurry = threading.Event()
+    drained = threading.Event()
     lock = threading.Lock()
     stopping: list[str] = []
 
@@ -125,14 +131,21 @@ def run_node(make_node: Callable[[], Node], *, label: str,
         try:
             drain(current, hurry)  # type: ignore[misc]
         finally:
+            drained.set()
             rclpy.try_shutdown()
 
     def on_signal(name: str) -> None:
         with lock:
+            if name == PARENT_DEATH_SIGNAL.name and name in stopping:
+                return  # Linux repeats it as the threads of the dead parent end
             stopping.append(name)
             first = len(stopping) == 1
             current = node
+        if name == PARENT_DEATH_SIGNAL.name:
+            print(f'{label}: the process that started it ended ({name}): stopping',
+                  file=sys.stderr)
         if not first:
+            print(f'{label}: {name} after {stopping[0]}: stopping at once', file=sys.stderr)
             hurry.set()
         elif drain is not None and current is not None:
             threading.Thread(target=stop_after_drain, args=(current,), name='casescan-drain',
@@ -165,6 +178,8 @@ def run_node(make_node: Callable[[], Node], *, label: str,
         if rclpy.ok():
             raise
     finally:
+        if stopping and drain is not None and not drained.is_set():
+            print(f'{label}: stopped before the drain ended', file=sys.stderr)
         hurry.set()
         if node is not None and close is not None:
             close(node)

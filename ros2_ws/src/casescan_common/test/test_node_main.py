@@ -1,4 +1,7 @@
-"""The one node ``main()``: SIGINT and SIGTERM end a node with 0, start-up errors with its code."""
+"""The one node ``main()``: the stop signals end a node with 0, start-up errors with its code.
+
+A second stop signal cuts the node's drain short; repeats of the parent-death signal (Linux
+sends one per thread of a dying parent) do not."""
 from __future__ import annotations
 
 import signal
@@ -8,7 +11,7 @@ import time
 
 import pytest
 
-from casescan_common.core.processes import ChildProcess
+from casescan_common.core.processes import PARENT_DEATH_SIGNAL, ChildProcess
 from casescan_common.testing import ros_environment
 
 NODE = '''
@@ -32,8 +35,12 @@ class Probe(Node):
 def close(node):
     print('closed', node.get_name(), flush=True)
 
+def drain(node, hurry):  # 'drain' mode: a drain of 1.5 s unless a second signal hurries it
+    print('drain', 'hurried' if hurry.wait(1.5) else 'full', flush=True)
+
 sys.exit(run_node(Probe, label='probe', errors=(Boom,), error_code=4, error_prefix='bad: ',
-                  close=close, args=sys.argv[:1]))
+                  close=close, drain=drain if sys.argv[1] == 'drain' else None,
+                  args=sys.argv[:1]))
 '''
 
 
@@ -48,6 +55,36 @@ def test_signal_ends_the_node_cleanly(sig) -> None:
     assert child.stop(sig, timeout=10.0) == 0, child.output()
     assert 'closed casescan_main_probe' in child.output()
     assert 'Traceback' not in child.output()
+
+
+def _spinning(mode: str) -> ChildProcess:
+    child = ChildProcess([sys.executable, '-c', NODE, mode], ros_environment())
+    end = time.monotonic() + 30
+    while 'spinning' not in child.output():
+        assert child.running() and time.monotonic() < end, child.output()
+        time.sleep(0.05)
+    return child
+
+
+@pytest.mark.parametrize('first, second, drain', [
+    (signal.SIGTERM, signal.SIGTERM, 'hurried'),
+    (signal.SIGINT, signal.SIGTERM, 'hurried'),
+    (PARENT_DEATH_SIGNAL, PARENT_DEATH_SIGNAL, 'full'),
+    (PARENT_DEATH_SIGNAL, signal.SIGTERM, 'hurried')],
+    ids=['SIGTERM-SIGTERM', 'SIGINT-SIGTERM', 'parent-death-repeated', 'parent-death-SIGTERM'])
+def test_second_signal_cuts_the_drain_short(first, second, drain) -> None:
+    child = _spinning('drain')
+    child.proc.send_signal(first)
+    time.sleep(0.3)  # delivered one by one (a signal still pending absorbs its repeat)
+    child.proc.send_signal(second)  # well within the 1.5 s drain
+    try:
+        code = child.proc.wait(20.0)
+    finally:
+        child.stop(timeout=5.0)
+    out = child.output()
+    assert code == 0, out
+    assert f'drain {drain}' in out and 'closed casescan_main_probe' in out, out
+    assert 'Traceback' not in out
 
 
 def test_start_up_error_gives_its_exit_code_and_one_line() -> None:

@@ -96,7 +96,7 @@ PARENT = (
 @pytest.mark.parametrize('mode', ['pdeathsig', 'none'])
 def test_parent_death_signal_ends_the_child_when_the_parent_is_killed(mode: str,
                                                                       tmp_path) -> None:
-    """SIGKILL of the parent: its child gets SIGTERM (and ends) only with the preexec."""
+    """SIGKILL of the parent: the child gets the parent-death signal (ends) only with preexec."""
     parent = ChildProcess([sys.executable, '-c', PARENT, mode, str(tmp_path / 'child.log')],
                           dict(os.environ))
     wait_output(parent, 'child')

@@ -23,6 +23,12 @@ from typing import IO, Callable, Optional, Sequence
 KILL_WAIT = 5.0
 #: ``prctl`` option of Linux: the signal a process gets when its parent thread ends.
 PR_SET_PDEATHSIG = 1
+#: The signal of :func:`parent_death_signal` by default: one of its own, not ``SIGTERM``,
+#: because Linux sends it again each time the child is handed to another thread of a dying
+#: multi-threaded parent (a killed runner: one signal per thread ending), and a repeated
+#: ``SIGTERM`` means "stop at once" to a node (:func:`casescan_common.node.run_node` stops
+#: on this one like on ``SIGTERM`` and ignores its repeats).
+PARENT_DEATH_SIGNAL = signal.SIGUSR1
 
 
 def default_signals() -> None:
@@ -36,15 +42,17 @@ def default_signals() -> None:
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
-def parent_death_signal(sig: int = signal.SIGTERM) -> Callable[[], None]:
+def parent_death_signal(sig: int = PARENT_DEATH_SIGNAL) -> Callable[[], None]:
     """Return a ``preexec`` that makes the child get ``sig`` when this process ends.
 
     The child asks Linux for ``sig`` at its parent's death (``prctl(PR_SET_PDEATHSIG)``), so
-    a parent that is killed (``SIGKILL``, out of memory) takes its children with it; with the
-    default ``SIGTERM`` they stop as on any ``SIGTERM`` (the recorder closes its bag). Should
-    the parent have died between fork and ``prctl``, the child ends at once. Linux sends the
-    signal when the *thread* that started the child ends: start children from a thread that
-    lives as long as the process (the main thread). Elsewhere than Linux it does nothing.
+    a parent that is killed (``SIGKILL``, out of memory) takes its children with it; a node
+    stops on the default :data:`PARENT_DEATH_SIGNAL` as on ``SIGTERM`` (the recorder drains
+    and closes its bag), any other program ends by its default action. Should the parent
+    have died between fork and ``prctl``, the child ends at once. Linux sends the signal when
+    the *thread* that started the child ends, and again at each further thread end of a
+    dying parent: start children from a thread that lives as long as the process (the main
+    thread), and take a repeat as the same death. Elsewhere than Linux it does nothing.
 
     :param sig: signal the child receives.
     :returns: the function to run in the child between fork and exec (call it in the parent
