@@ -27,7 +27,7 @@ class Probe(Node):
         super().__init__('casescan_main_probe')
         if sys.argv[1] == 'fail':
             raise Boom('bad start-up value')
-        self.create_timer(0.05, lambda: print('spinning', flush=True))
+        self.create_timer(0.05, lambda: print('spinning\\n', end='', flush=True))
         if sys.argv[1] == 'exit5':  # the node asks for exit code 5 and stops itself
             self.exit_code = 5
             self.create_timer(0.3, self.context.try_shutdown)
@@ -36,7 +36,9 @@ def close(node):
     print('closed', node.get_name(), flush=True)
 
 def drain(node, hurry):  # 'drain' mode: a drain of 1.5 s unless a second signal hurries it
-    print('drain', 'hurried' if hurry.wait(1.5) else 'full', flush=True)
+    done = 'hurried' if hurry.wait(1.5) else 'full'
+    sys.stdout.write(f'drain {done}\\n')  # one write: the timer prints meanwhile
+    sys.stdout.flush()
 
 sys.exit(run_node(Probe, label='probe', errors=(Boom,), error_code=4, error_prefix='bad: ',
                   close=close, drain=drain if sys.argv[1] == 'drain' else None,
