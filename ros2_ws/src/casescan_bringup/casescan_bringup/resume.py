@@ -75,8 +75,11 @@ class Resumer:
             self.say(f'warning: {exc}; resuming anyway')
 
     def recover_io(self) -> None:
-        """Reset the I/O fault latched while the simulator was gone and arm again (bounded)."""
-        self.client.reset_and_arm(20.0)
+        """Reset the I/O fault latched while the simulator was gone and arm again (bounded).
+
+        Once the I/O module sees the restarted simulator's heartbeat (``startup_timeout``).
+        """
+        self.client.reset_and_arm(self.startup_timeout, 20.0)
         self.say('I/O reset and armed again')
 
 

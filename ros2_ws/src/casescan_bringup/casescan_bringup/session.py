@@ -317,8 +317,8 @@ class Session:
         return plan
 
     def arm(self) -> None:
-        """Arm the I/O module (io/arm true)."""
-        self.client.arm(20.0)
+        """Arm the I/O module (io/arm true) once it sees the robot heartbeat (bounded)."""
+        self.client.arm(float(self.s['startup_timeout']), 20.0)
         self.say('I/O armed')
 
     def execute(self) -> Any:

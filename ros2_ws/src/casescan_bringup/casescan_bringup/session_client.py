@@ -2,9 +2,10 @@
 
 One rclpy context and node (``casescan_session`` in the session namespace) without rclpy's
 signal handlers (the runner handles SIGINT/SIGTERM itself). It follows ``recorder/status``
-(what the recorder received, its queue, the publishers it matched) and ``sim/status`` (the
-simulator is alive). Every wait spins the node and calls a *check* first, which raises when
-the session must stop waiting (a child died, the runner was interrupted).
+(what the recorder received, its queue, the publishers it matched), ``sim/status`` (the
+simulator is alive) and ``io/state`` (whether the I/O module sees the robot heartbeat).
+Every wait spins the node and calls a *check* first, which raises when the session must
+stop waiting (a child died, the runner was interrupted).
 """
 from __future__ import annotations
 
@@ -14,6 +15,8 @@ from typing import Any, Callable, Optional
 
 from .errors import SessionError
 
+#: Shortest wait for a service to appear and answer one request, s.
+ANSWER_TIMEOUT = 10.0
 #: A check run before every spin of a wait, given what is waited for; it raises to end the
 #: wait (e.g. ``SessionError('interrupted by SIGINT while <what>')``).
 Check = Callable[[str], None]
@@ -37,13 +40,15 @@ class SessionClient:
         self.recorder_status: dict[str, Any] = {}
         #: Wall time (``time.time()``) of the latest ``sim/status``.
         self.sim_status_wall = 0.0
+        #: The latest ``io/state`` (None before the first).
+        self.io_state: Any = None
         self._action_client: Any = None
 
     # ---------------------------------------------------------------- life cycle
     def start(self) -> None:
         """Create the rclpy context and client node (no signal handlers of rclpy)."""
         import rclpy
-        from casescan_msgs.msg import ScanProgress
+        from casescan_msgs.msg import IoState, ScanProgress
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.signals import SignalHandlerOptions
         from std_msgs.msg import String
@@ -63,8 +68,12 @@ class SessionClient:
 
         def on_sim_status(_msg: Any) -> None:
             self.sim_status_wall = time.time()
+
+        def on_io_state(msg: Any) -> None:
+            self.io_state = msg
         self.node.create_subscription(String, 'recorder/status', on_status, 10)
         self.node.create_subscription(ScanProgress, 'sim/status', on_sim_status, 10)
+        self.node.create_subscription(IoState, 'io/state', on_io_state, 10)
 
     def stop(self) -> None:
         """Destroy the client node and its context."""
@@ -157,38 +166,71 @@ class SessionClient:
         A refusal whose cause goes away by itself (the I/O module has not seen the robot's
         first heartbeat yet, a fault's cause is still clearing) is retried every 0.2 s.
 
+        :param retry_for: s of retries (0: one call); each call may take
+            :data:`ANSWER_TIMEOUT` s or ``retry_for`` s, whichever is longer.
         :returns: the accepting response.
         :raises SessionError: when it still refuses after ``retry_for`` s (with its message).
         """
         end = time.monotonic() + retry_for
         while True:
-            res = self.call(srv_type, name, request, retry_for)
+            res = self.call(srv_type, name, request, max(retry_for, ANSWER_TIMEOUT))
             if res.success:
                 return res
             if time.monotonic() > end:
                 raise SessionError(f'{name} refused for {retry_for:g} s: {res.message}')
             self.pause(0.2)
 
-    def arm(self, retry_for: float = 20.0) -> None:
-        """Arm the I/O module (``io/arm`` true), retrying while it refuses.
+    def wait_for_heartbeat(self, timeout: float) -> None:
+        """Wait until the I/O module sees the robot heartbeat (``io/state`` robot_heartbeat_ok).
 
-        :raises SessionError: when the module still refuses after ``retry_for`` s.
+        The simulator is in the graph before the I/O module has received its first heartbeat
+        (discovery of its publishers, a loaded machine): arming before that is refused.
+
+        :param timeout: longest wait, s.
+        :raises SessionError: after ``timeout`` s, with the latest ``io/state`` in words.
+        """
+        def seen() -> bool:
+            return self.io_state is not None and bool(self.io_state.robot_heartbeat_ok)
+        try:
+            self.spin_until(seen, timeout, 'waiting for the I/O module to see the robot '
+                            'heartbeat (io/state robot_heartbeat_ok)')
+        except SessionError as exc:
+            st = self.io_state
+            latest = ('no io/state received' if st is None else
+                      f'latest io/state {st.state_name}, fault {st.fault_cause or "none"!r}')
+            raise SessionError(f'{exc} ({latest}); see the simulator\'s log') from None
+
+    def arm(self, wait_for: float = 60.0, retry_for: float = 20.0) -> None:
+        """Arm the I/O module (``io/arm`` true) once it sees the robot heartbeat.
+
+        :param wait_for: longest wait for the heartbeat (:meth:`wait_for_heartbeat`), s.
+        :param retry_for: s the request is retried while refused for a cause that goes
+            away by itself (the robot lifting its protective stop).
+        :raises SessionError: when no heartbeat arrives or the module still refuses.
         """
         from std_srvs.srv import SetBool
 
+        self.wait_for_heartbeat(wait_for)
         try:
             self.call_until_accepted(SetBool, 'io/arm', SetBool.Request(data=True), retry_for)
         except SessionError as exc:
             raise SessionError(f'the I/O module refused to arm: {exc}') from None
 
-    def reset_and_arm(self, retry_for: float = 20.0) -> None:
-        """Reset the I/O module's latched fault (``io/reset``), then arm it; retry refusals.
+    def reset_and_arm(self, wait_for: float = 60.0, retry_for: float = 20.0) -> None:
+        """Reset the I/O module's latched fault (``io/reset``), then arm it.
 
+        Both once the module sees the robot heartbeat again (a restarted simulator).
+
+        :param wait_for: longest wait for the heartbeat (:meth:`wait_for_heartbeat`), s.
         :param retry_for: s each of the two calls is retried while refused.
-        :raises SessionError: when a call is still refused after ``retry_for`` s.
+        :raises SessionError: when no heartbeat arrives or a call is still refused.
         """
         from std_srvs.srv import SetBool, Trigger
 
+        try:
+            self.wait_for_heartbeat(wait_for)
+        except SessionError as exc:
+            raise SessionError(f'after the simulator restart: {exc}') from None
         for name, srv, req in (('io/reset', Trigger, Trigger.Request()),
                                ('io/arm', SetBool, SetBool.Request(data=True))):
             try:
