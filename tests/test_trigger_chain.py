@@ -49,16 +49,21 @@ def test_trigger_chain_faults_reset_and_completion(launch_node: Any, ros_node: A
     node = ros_node.node
     latched = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    log: List[Tuple[str, bool]] = []          # ('scan'|'trigger', level) in arrival order
+    # (DDS reception time, 'scan'|'trigger', level): ordered by when the samples reached this
+    # process, not by when its executor ran the callbacks (a loaded test process takes the
+    # waiting samples of both topics in subscription order)
+    log: List[Tuple[int, str, bool]] = []
     events: List[Any] = []
     states: List[Any] = []
     status: List[Any] = []
     clouds: List[float] = []
     feedback: List[Any] = []
-    node.create_subscription(Bool, NS + '/io/scanner/trigger',
-                             lambda m: log.append(('trigger', m.data)), latched)
-    node.create_subscription(Bool, NS + '/io/robot/scan_active',
-                             lambda m: log.append(('scan', m.data)), 10)
+    node.create_subscription(
+        Bool, NS + '/io/scanner/trigger',
+        lambda m, info: log.append((info['received_timestamp'], 'trigger', m.data)), latched)
+    node.create_subscription(
+        Bool, NS + '/io/robot/scan_active',
+        lambda m, info: log.append((info['received_timestamp'], 'scan', m.data)), 10)
     node.create_subscription(IoEvent, NS + '/io/events', events.append, latched)
     node.create_subscription(IoState, NS + '/io/state', states.append, 50)
     node.create_subscription(ScanProgress, NS + '/sim/status', status.append, 50)
@@ -92,10 +97,10 @@ def test_trigger_chain_faults_reset_and_completion(launch_node: Any, ros_node: A
     result_future = handle.get_result_async()
 
     def rises(kind: str) -> int:
-        return sum(1 for k, v in log if k == kind and v)
+        return sum(1 for _, k, v in log if k == kind and v)
 
     # a few scan segments with the trigger, then open the door while acquiring
-    assert ros_node.spin_until(lambda: rises('trigger') >= 4 and log[-1] == ('trigger', True),
+    assert ros_node.spin_until(lambda: rises('trigger') >= 4 and max(log)[1:] == ('trigger', True),
                                60.0), (log[-10:], sim.output()[-3000:], io.output()[-2000:])
     res = ros_node.call(safety, SetBool.Request(data=False))
     assert res.success, res.message
@@ -110,7 +115,7 @@ def test_trigger_chain_faults_reset_and_completion(launch_node: Any, ros_node: A
     ros_node.spin_for(0.3)
     low = [s for s in states if s.state == IoState.STATE_FAULT and not s.scanner_trigger]
     assert low and _stamp(low[0]) - _stamp(fault) <= 0.005 + 0.1
-    assert [v for k, v in log if k == 'trigger'][-1] is False
+    assert [v for _, k, v in sorted(log) if k == 'trigger'][-1] is False
     # the robot halts: protective stop, the feedback says why
     stop = [s for s in status if s.state == ScanProgress.STATE_PROTECTIVE_STOP][0]
     assert 'protective stop' in stop.message and 'safety' in stop.message.lower()
@@ -168,7 +173,7 @@ def test_trigger_chain_faults_reset_and_completion(launch_node: Any, ros_node: A
     # follows a scan start and every trigger fall comes before the next scan start
     scan_high = False
     trig_high = False
-    for kind, value in log:
+    for _, kind, value in sorted(log):
         if kind == 'scan':
             if value:
                 assert not trig_high, 'trigger still high when the next scan segment started'
