@@ -135,6 +135,9 @@ class FaultRun:
 
         client = ActionClient(self.ros.node, ExecuteScan, f'{self.ns}/execute_scan')
         rh.wait_for(self.ros, client.server_is_ready, 15.0, 'execute_scan server')
+        # the recorder gets only clouds published after it matched the simulator's publisher
+        rh.wait_for(self.ros, lambda: self.recorder.get('publishers', {}).get(
+            f'{self.ns}/points', 0) >= 1, 30.0, 'recorder matched to the points publisher')
         handle = self.ros.wait_future(client.send_goal_async(
             ExecuteScan.Goal(plan=plan),
             feedback_callback=lambda fb: self.feedback.append(

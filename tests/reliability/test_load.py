@@ -68,12 +68,17 @@ def _run_load(ros: rh.RosTestNode, tmp: Path, ns: str, segments: int) -> dict[st
             echo['clouds'] += 1
             echo['points'] += msg.width * msg.height
 
-        ros.node.create_subscription(PointCloud2, f'{ns}/points', on_cloud,
-                                     QoSProfile(depth=500,
-                                                reliability=ReliabilityPolicy.RELIABLE))
+        echo_sub = ros.node.create_subscription(
+            PointCloud2, f'{ns}/points', on_cloud,
+            QoSProfile(depth=500, reliability=ReliabilityPolicy.RELIABLE))
         status: dict = {}
         ros.node.create_subscription(String, f'{ns}/recorder/status',
                                      lambda m: status.update(json.loads(m.data)), 10)
+        # a volatile subscription gets only what is published after it matched the publisher:
+        # both subscribers must have discovered the simulator's publisher before the scan
+        rh.wait_for(ros, lambda: echo_sub.get_publisher_count() >= 1 and
+                    status.get('publishers', {}).get(f'{ns}/points', 0) >= 1, 30.0,
+                    'echo subscriber and recorder matched to the points publisher')
         client = ActionClient(ros.node, ExecuteScan, f'{ns}/execute_scan')
         rh.wait_for(ros, client.server_is_ready, 15.0, 'execute_scan server')
         plan = rh.make_plan(segments=segments, length=0.12, z0=0.25,
