@@ -263,8 +263,19 @@ def test_sim_time_drives_the_watchdog(launch_node: Any, ros_node: Any) -> None:
 
     assert ros_node.spin_until(lambda: advance() or io.connected(0.05), 10.0), proc.output()
     t0 = sim[0] - 0.01                # the node's simulated time at the heartbeat
-    io.publish('robot/heartbeat', True)
-    assert ros_node.spin_until(lambda: io.state().robot_heartbeat_ok, 5.0)
+    # the bit toggles (a heartbeat is a change) while the clock stands at t0: a sample sent
+    # before the node's reader matched this publisher is lost, so beat until the node saw one
+    # (every 0.1 s of wall time); every beat is stamped t0, however late it arrives
+    level, sent = [False], [0.0]
+
+    def beat() -> bool:
+        if time.monotonic() - sent[0] > 0.1:
+            level[0], sent[0] = not level[0], time.monotonic()
+            io.publish('robot/heartbeat', level[0])
+        return False
+
+    assert ros_node.spin_until(lambda: beat() or io.state().robot_heartbeat_ok, 5.0)
+    ros_node.spin_for(0.3)            # the last beat in flight arrives while the clock is t0
     assert io.call('arm', data=True).success
     tick(t0 + 0.4)                    # 0.4 s of simulated time: still within the timeout
     ros_node.spin_for(0.6)            # more wall time than the timeout: no fault
