@@ -222,6 +222,7 @@ class RecorderNode(Node):
                 cls, spec.name, self._takers[-1], qos_of(spec), raw=True))
         self._taking = threading.Event()
         self._taking.set()
+        self.take_errors = 0        # takes or recordings that failed (logged; the taker goes on)
         self._taker = threading.Thread(target=self._take_loop, name='bag-taker', daemon=True)
         self._taker.start()
         self.status_pub = self.create_publisher(String, 'recorder/status', 10)
@@ -343,8 +344,13 @@ class RecorderNode(Node):
                     try:
                         with sub.handle:
                             taken = sub.handle.take_message(sub.msg_type, True)
-                    except Exception:  # noqa: BLE001 - the context is shutting down
-                        return
+                    except Exception as exc:  # noqa: BLE001 - shutting down, or one bad take
+                        if not self._taking.is_set() or not self.context.ok():
+                            return
+                        self.take_errors += 1
+                        self.get_logger().error(f'taking from {sub.topic_name} failed: {exc}',
+                                                throttle_duration_sec=5.0)
+                        break
                     if taken is None:
                         break
                     taken_round.append((int(taken[1].get('received_timestamp') or 0),
@@ -352,7 +358,12 @@ class RecorderNode(Node):
             # arrival order across topics (a /clock is handled before what arrived after it)
             taken_round.sort(key=lambda item: item[0])
             for _, on_message, taken in taken_round:
-                on_message(taken[0], taken[1])
+                try:
+                    on_message(taken[0], taken[1])
+                except Exception as exc:  # noqa: BLE001 - the taker must go on recording
+                    self.take_errors += 1
+                    self.get_logger().error(f'recording a message failed: {exc}',
+                                            throttle_duration_sec=5.0)
 
     def _check_cloud(self, topic: str, data: bytes) -> None:
         try:
@@ -425,6 +436,7 @@ class RecorderNode(Node):
             'received': dict(self.received), 'written': dict(self.writer.counts),
             'dropped': dict(self.dropped), 'malformed_clouds': dict(self.malformed),
             'malformed_last': self.malformed_last, 'write_errors': self.write_errors,
+            'take_errors': self.take_errors,
             'queue_depth': self._queue.qsize(), 'queue_bytes': self._queued_bytes,
             'max_queue_depth': self.max_queue_depth, 'max_queue_bytes': self.max_queued_bytes,
             'bytes_written': self.writer.bytes_written, 'flushes': self.writer.flushes,
