@@ -40,7 +40,7 @@ from casescan_planner.core.profile import ProfileSegment, WallProfile
 from casescan_planner.core.wallthickness import MeshThickness, wall_points
 
 from ..errors import ReportError
-from .thickness import group_median as _group_median
+from .thickness import deviation_stats, group_median as _group_median
 
 #: Normals of a triangle and its segment must agree within this angle.
 NORMAL_AGREEMENT = math.radians(45.0)
@@ -287,19 +287,7 @@ class SectionThickness:
         """Error statistics over the measured cells (off feature edges by default)."""
         dev = self.deviation
         sel = np.isfinite(dev) & (~self.edge if off_edges else True)
-        return _stats(dev[sel])
-
-
-def _stats(values: np.ndarray) -> Dict[str, Any]:
-    values = np.asarray(values, dtype=float)
-    values = values[np.isfinite(values)]
-    if len(values) == 0:
-        return {'cells': 0, 'mean_m': None, 'std_m': None, 'p95_abs_m': None,
-                'max_abs_m': None}
-    a = np.abs(values)
-    return {'cells': int(len(values)), 'mean_m': float(values.mean()),
-            'std_m': float(values.std()), 'p95_abs_m': float(np.percentile(a, 95)),
-            'max_abs_m': float(a.max())}
+        return deviation_stats(dev[sel])
 
 
 DesignThickness = Any
@@ -415,7 +403,7 @@ class SectionReport:
             'coverage': {k: v.summary() for k, v in self.surfaces.items()},
             'sections': {k: v.summary() for k, v in self.sections.items()},
             'thickness': {
-                'off_feature_edges': _stats(all_dev), 'all_cells': _stats(every),
+                'off_feature_edges': deviation_stats(all_dev), 'all_cells': deviation_stats(every),
                 'sections': {t.section: {'nominal_m': t.nominal,
                                          'off_feature_edges': t.stats(True),
                                          'all_cells': t.stats(False)}

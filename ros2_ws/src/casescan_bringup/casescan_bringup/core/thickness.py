@@ -45,6 +45,24 @@ def _group_range(keys: np.ndarray, values: np.ndarray, size: int) -> np.ndarray:
     return out
 
 
+def deviation_stats(values: np.ndarray) -> dict[str, Any]:
+    """Summarise thickness deviations of map cells (NaN cells left out).
+
+    :param values: deviations, m, any shape.
+    :returns: ``cells``, ``mean_m``, ``std_m``, ``p95_abs_m`` and ``max_abs_m`` (None when no
+        cell has a value).
+    """
+    values = np.asarray(values, dtype=float)
+    values = values[np.isfinite(values)]
+    if len(values) == 0:
+        return {'cells': 0, 'mean_m': None, 'std_m': None, 'p95_abs_m': None,
+                'max_abs_m': None}
+    a = np.abs(values)
+    return {'cells': int(len(values)), 'mean_m': float(values.mean()),
+            'std_m': float(values.std()), 'p95_abs_m': float(np.percentile(a, 95)),
+            'max_abs_m': float(a.max())}
+
+
 @dataclass
 class ThicknessMap:
     """Measured and design wall thickness per map cell, m (NaN where a wall is missing).
@@ -64,17 +82,6 @@ class ThicknessMap:
     theta_edges: np.ndarray
     z_edges: np.ndarray
 
-    @staticmethod
-    def _stats(values: np.ndarray) -> dict[str, Any]:
-        values = values[np.isfinite(values)]
-        if len(values) == 0:
-            return {'cells': 0, 'mean_m': None, 'std_m': None, 'p95_abs_m': None,
-                    'max_abs_m': None}
-        a = np.abs(values)
-        return {'cells': int(len(values)), 'mean_m': float(values.mean()),
-                'std_m': float(values.std()), 'p95_abs_m': float(np.percentile(a, 95)),
-                'max_abs_m': float(a.max())}
-
     def summary(self) -> dict[str, Any]:
         """Error statistics over all measured cells and over the cells off feature edges."""
         valid = np.isfinite(self.deviation)
@@ -84,8 +91,8 @@ class ThicknessMap:
             'cell_size_z_m': float(self.z_edges[1] - self.z_edges[0]),
             'cells_with_both_walls': int(valid.sum()),
             'cells_with_a_wall': total,
-            'all_cells': self._stats(self.deviation[valid]),
-            'off_feature_edges': self._stats(self.deviation[valid & ~self.edge]),
+            'all_cells': deviation_stats(self.deviation[valid]),
+            'off_feature_edges': deviation_stats(self.deviation[valid & ~self.edge]),
             'measured_min_m': float(np.nanmin(self.measured)) if valid.any() else None,
             'measured_max_m': float(np.nanmax(self.measured)) if valid.any() else None,
         }
