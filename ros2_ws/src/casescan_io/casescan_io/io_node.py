@@ -266,6 +266,8 @@ class IoNode(Node):
             self._after()
 
     def _on_state_timer(self) -> None:
+        if not self._started:     # the first image goes out when the module starts
+            return
         with self._lock:
             self._module.update(self._core_now())
             self._after()
